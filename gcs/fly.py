@@ -15,13 +15,21 @@ Two ways, one result (a run directory per vehicle: config.yaml, flight.tlog, tel
 
 Afterwards telemetry.csv and metrics.json (over the rows flown in MISSION state) go into each run directory and
 the metrics table (or, for several vehicles, a summary table) is printed. Ctrl-C stops every child cleanly and
-keeps what was logged (status 130); a child that dies makes `fly` exit non-zero with that child's last error
-line.
+keeps what was logged (status 130). A child that dies (a crash, a ``kill -9``) makes `fly` stop the others
+and exit 1 with one line saying which process of which vehicle and how ("controller of mambo1 killed by
+SIGKILL", or "... exited with status 1: <its last error line>").
+
+Every run directory ends with ``outcome.json``, written whatever happened: ``status`` (0, 1, 130), ``error``,
+``complete`` (the flight ran to its end), every child's pid, return code and signal, and what each log holds
+(``onboard.bin`` / ``sim.bin``: rows, last t_s, bytes of a cut last record; ``flight.tlog``: frames). After a
+fault telemetry.csv and metrics.json are still written from the logs as far as they go (metrics.json then
+carries ``complete: false`` and the error), or are absent when the logs do not join; outcome.json says which.
 """
 
 from __future__ import annotations
 
 import copy
+import json
 import queue
 import signal
 import subprocess
@@ -73,13 +81,15 @@ def fly_session(cfg: dict, run_dir: Path, show_progress: bool = True, console=No
     result: dict = {"status": 0, "run_dir": str(run_dir)}
     progress_t = [0.0]
     try:
+        name = ports["name"]
         children.append(spawn("controller", "asmc_link.controller",
-                              [*common, "--log", str(run_dir / "onboard.bin")], run_dir / "controller.log"))
+                              [*common, "--log", str(run_dir / "onboard.bin")], run_dir / "controller.log",
+                              vehicle=name))
         if bus:
-            children.append(spawn("bridge", "asmc_link.bridge", common, run_dir / "bridge.log"))
-            result["bus"] = {"vehicle": ports["name"], "zenoh": cfg["zenoh"]["connect"] or cfg["zenoh"]["listen"]}
+            children.append(spawn("bridge", "asmc_link.bridge", common, run_dir / "bridge.log", vehicle=name))
+            result["bus"] = {"vehicle": name, "zenoh": cfg["zenoh"]["connect"] or cfg["zenoh"]["listen"]}
         sim = spawn("simulator", "sitl", [*common, "--log", str(run_dir / "sim.bin"), "--progress"],
-                    run_dir / "sitl.log", stdout=subprocess.PIPE)
+                    run_dir / "sitl.log", stdout=subprocess.PIPE, vehicle=name)
         children.append(sim)
 
         def read_progress():
@@ -90,10 +100,11 @@ def fly_session(cfg: dict, run_dir: Path, show_progress: bool = True, console=No
         reader = threading.Thread(target=read_progress, daemon=True)
         reader.start()
         _watch(children, sim, duration, progress_t, show_progress, console)
-        dead = [c for c in children if c.proc.poll() not in (None, 0)]
+        dead = [c for c in children if c.proc.poll() is not None and (c is not sim or c.proc.returncode != 0)]
         if dead:
-            c = dead[0]
-            result.update(status=1, error=f"{c.name} exited with status {c.proc.returncode}: {c.last_error()}")
+            result.update(status=1, error=dead[0].exit_line())
+        else:
+            result["complete"] = True
     except KeyboardInterrupt:
         stop(children, signal.SIGINT)
         result.update(status=130, error="interrupted")
@@ -101,12 +112,14 @@ def fly_session(cfg: dict, run_dir: Path, show_progress: bool = True, console=No
         stop(children)
         recorder.stop()
     result["tlog_frames"] = recorder.writer.frames
+    result["children"] = [c.record() for c in children]
     write_results(cfg, run_dir, result)
     return result
 
 
 def write_results(cfg: dict, run_dir: Path, result: dict) -> None:
-    """telemetry.csv and metrics.json of a flown run directory, into ``result`` (status 1 if they fail)."""
+    """telemetry.csv and metrics.json of a flown run directory, into ``result`` (status 1 if they fail), then
+    outcome.json (always)."""
     try:
         tel = telemetry.join_logs(run_dir / "onboard.bin", run_dir / "sim.bin")
         telemetry.write_csv(tel, run_dir / "telemetry.csv")
@@ -117,11 +130,37 @@ def write_results(cfg: dict, run_dir: Path, result: dict) -> None:
         metrics["controller"] = cfg["controller"]["type"]
         metrics["scenario"] = cfg["scenario"]["name"]
         metrics["seed"] = cfg["run"]["seed"]
+        if result["status"] != 0:
+            metrics["complete"] = False
+            metrics["error"] = result.get("error")
         telemetry.write_metrics(metrics, run_dir / "metrics.json")
         result["metrics"] = metrics
-    except (OSError, ValueError, KeyError) as e:
+    except (OSError, ValueError, KeyError, IndexError) as e:
+        result["telemetry_error"] = str(e)
         if result["status"] == 0:
             result.update(status=1, error=f"could not build telemetry: {e}")
+    write_outcome(run_dir, result)
+
+
+def write_outcome(run_dir: Path, result: dict) -> None:
+    """``outcome.json``: what happened to the run, whatever happened (see the module docstring)."""
+    from asmc_link.binlog import binlog_info
+
+    logs: dict = {}
+    for name in ("onboard.bin", "sim.bin"):
+        try:
+            logs[name] = binlog_info(run_dir / name)
+        except (OSError, ValueError) as e:
+            logs[name] = {"error": str(e)}
+    logs["flight.tlog"] = {"frames": result.get("tlog_frames", 0)}
+    files = sorted(p.name for p in run_dir.iterdir() if p.is_file() and p.name != "outcome.json")
+    out = {"status": result["status"], "error": result.get("error"), "complete": bool(result.get("complete")),
+           "ended_by": result.get("ended_by"), "children": result.get("children", []), "logs": logs,
+           "telemetry_error": result.get("telemetry_error"), "files": files}
+    try:
+        (run_dir / "outcome.json").write_text(json.dumps(out, indent=1, default=float) + "\n")
+    except OSError:
+        pass
 
 
 def _watch(children, sim, duration, progress_t, show_progress, console) -> None:
@@ -272,7 +311,8 @@ def fly_fleet(cfg: dict, n: int, output_dir: str | None, endpoint: str, show_pro
     for v in vs:
         r = v.result
         r.update(mission_s=round(v.mission_s, 3), ended_by=v.ended_by, phase=v.phase,
-                 tlog_frames=v.tlog.frames if v.tlog else 0)
+                 tlog_frames=v.tlog.frames if v.tlog else 0, children=[c.record() for c in v.slot.children],
+                 complete=out["status"] == 0 and v.phase == "done")
         if out["status"] and not r.get("error"):
             r.update(status=out["status"], error=out.get("error"))
         write_results(v.cfg, v.slot.dir, r)
@@ -302,6 +342,9 @@ def _fly_until_landed(gs, fleet, vs, events, status, duration, speed, show_progr
         tasks = {v.name: bar.add_task(v.name, total=duration, phase=v.phase) for v in vs}
         while any(v.phase not in ("done", "failed") for v in vs):
             fleet.check()
+            for v in vs:  # frames stop when a bridge dies: what is buffered goes to disk within 100 ms anyway
+                if v.tlog is not None:
+                    v.tlog.flush()
             while True:
                 try:
                     u = events.get_nowait()

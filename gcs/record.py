@@ -7,7 +7,10 @@
   with nested fields flattened (``channels.z.gain``, ``motors_norm.0``), plus ``recv_wall_s``;
 - ``events.jsonl``: every event (status text, command results, state changes), one JSON object a line.
 
-Files are flushed at least every 100 ms and closed cleanly on Ctrl-C, SIGTERM or after ``duration``.
+Files are flushed at least every 100 ms of wall time (the recording loop), the tlog also every 100 ms of
+vehicle time (gcs.recorder.FlushClock: ATTITUDE ``time_boot_ms``, for vehicles faster than real time), so a
+``kill -9`` of the recorder loses at most the last 100 ms; they are closed cleanly on Ctrl-C, SIGTERM or after
+``duration``.
 Zenoh callbacks only enqueue (gcs.client); the writing happens on the client's dispatcher thread.
 """
 
@@ -23,17 +26,20 @@ import time
 from pathlib import Path
 from typing import Any
 
+from gcs.recorder import FlushClock
+
 FLUSH_S = 0.1
 
 
 class RawTlogWriter:
-    """Raw MAVLink frames in, tlog out (same bytes as gcs.recorder.TlogWriter writes for parsed messages)."""
+    """Raw MAVLink frames in, tlog out (same bytes as gcs.recorder.TlogWriter writes for parsed messages),
+    flushed on the same clock (100 ms of wall or of vehicle time, whichever first)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self._f = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         self._lock = threading.Lock()
-        self._last_flush = time.monotonic()
+        self._clock = FlushClock()
         self.frames = 0
         self.bytes = 0
 
@@ -46,10 +52,9 @@ class RawTlogWriter:
             self._f.write(rec)
             self.frames += 1
             self.bytes += len(rec)
-            now = time.monotonic()
-            if now - self._last_flush >= FLUSH_S:
+            if self._clock.due(frame):
                 self._f.flush()
-                self._last_flush = now
+                self._clock.flushed(frame)
 
     def on_raw(self, raw) -> None:
         """A gcs.client RawFrame subscription target."""
@@ -59,7 +64,7 @@ class RawTlogWriter:
         with self._lock:
             if not self._f.closed:
                 self._f.flush()
-                self._last_flush = time.monotonic()
+                self._clock.flushed()
 
     def close(self) -> None:
         with self._lock:

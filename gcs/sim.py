@@ -12,7 +12,9 @@ their default ``zenoh.connect`` find the vehicles at once. ``--connect`` joins a
 router or a listening GCS at that endpoint).
 
 `sim` prints the table of endpoints once every vehicle is on the bus, then waits until Ctrl-C (SIGINT or
-SIGTERM) and stops every child (exit 0). If a child dies, it says which, stops the rest and exits 1.
+SIGTERM) and stops every child (exit 0). If a child dies, it says which, of which vehicle and how ("bridge of
+mambo1 killed by SIGKILL"), stops the rest and exits 1; with ``--respawn`` it starts a dead controller or
+bridge again instead (run_sim). ``outcome.json`` in the log directory says how the session ended.
 
 ``Fleet`` (the launcher) is shared with ``asmc-gcs fly --vehicles N`` and the pytest kit (gcs/testkit.py).
 """
@@ -30,11 +32,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from asmc_link import config as cfgmod
-from gcs.processes import Child, spawn, stop
+from gcs.processes import Child, respawn, spawn, stop
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 READY_TIMEOUT_S = 30.0
 DEATH_GRACE_S = 0.5  # a child gone at the same moment as our Ctrl-C (the terminal signals the whole group)
+MAX_RESPAWNS = 5  # per process of a vehicle, with --respawn: beyond that it is a crash loop, not a fault
 
 
 class FleetError(Exception):
@@ -125,17 +128,52 @@ class Fleet:
                 cfgmod.dump_config(s.cfg, conf, header=f"{s.name}: sysid {s.sysid}, instance {s.instance}")
                 common = ["--config", str(conf)]
                 ctl = [*common, "--log", str(s.dir / "onboard.bin")] if self.logs else common
-                s.children.append(spawn(f"{s.name} controller", "asmc_link.controller", ctl, s.dir / "controller.log"))
+                s.children.append(spawn("controller", "asmc_link.controller", ctl, s.dir / "controller.log",
+                                        vehicle=s.name))
                 if self.bridge:
-                    s.children.append(spawn(f"{s.name} bridge", "asmc_link.bridge", common, s.dir / "bridge.log"))
+                    s.children.append(spawn("bridge", "asmc_link.bridge", common, s.dir / "bridge.log",
+                                            vehicle=s.name))
                 sim = [*common, "--duration", "inf"] + (["--log", str(s.dir / "sim.bin")] if self.logs else [])
                 if self.bridge:
                     sim.append("--bus")  # ground truth on asmc/<vehicle>/sim/truth
-                s.children.append(spawn(f"{s.name} simulator", "sitl", sim, s.dir / "sitl.log"))
+                s.children.append(spawn("simulator", "sitl", sim, s.dir / "sitl.log", vehicle=s.name))
         except BaseException:
             self.stop()
             raise
         return self
+
+    def child(self, vehicle: str, role: str) -> Child:
+        """The process of ``role`` (controller, bridge, simulator) of ``vehicle``."""
+        for s in self.slots:
+            if s.name == vehicle:
+                for c in s.children:
+                    if c.name == role:
+                        return c
+        raise KeyError(f"no {role} of {vehicle}")
+
+    def respawn(self, vehicle: str, role: str) -> Child:
+        """Start a dead controller or bridge again with its original command line (same config, same ports);
+        its stderr log continues below the old one. A restarted controller's onboard log goes to
+        ``onboard.<n>.bin`` (n = 1, 2, ...) so the log of the flight before the fault is kept whole. The
+        simulator is the vehicle's world: a dead one is not restarted (the vehicle would teleport to the
+        ground), and neither is a child that still runs."""
+        if role == "simulator":
+            raise ValueError("a dead simulator is not restarted: the vehicle's world is gone")
+        old = self.child(vehicle, role)
+        args = list(old.args)
+        if "--log" in args:
+            i = args.index("--log") + 1
+            base = Path(args[i])
+            stem = base.name.split(".")[0]
+            n = 1
+            while (base.parent / f"{stem}.{n}{base.suffix}").exists():
+                n += 1
+            args[i] = str(base.parent / f"{stem}.{n}{base.suffix}")
+        new = respawn(old, args)
+        for s in self.slots:
+            if s.name == vehicle:
+                s.children[s.children.index(old)] = new
+        return new
 
     def dead(self) -> tuple[Slot, Child] | None:
         for s in self.slots:
@@ -146,15 +184,21 @@ class Fleet:
 
     @staticmethod
     def death_line(child: Child) -> str:
-        rc = child.proc.returncode
-        how = f"was killed by signal {-rc}" if rc is not None and rc < 0 else f"exited with status {rc}"
-        err = child.last_error()
-        return f"{child.name} {how}" + (f": {err}" if err else "") + f" (log {child.log_path})"
+        """'controller of mambo1 killed by SIGKILL (log .../controller.log)'."""
+        return f"{child.exit_line()} (log {child.log_path})"
 
     def check(self) -> None:
         d = self.dead()
         if d is not None:
             raise FleetError(self.death_line(d[1]))
+
+    def pids(self) -> dict[str, dict[str, int]]:
+        """``{vehicle: {role: pid}}`` of the running children (for scripts that check or signal them)."""
+        return {s.name: {c.name: c.proc.pid for c in s.children} for s in self.slots}
+
+    def records(self) -> list[dict]:
+        """Every child's name, vehicle, pid, return code and signal (an outcome.json's ``children``)."""
+        return [c.record() for c in self.children]
 
     def wait_ready(self, gs, timeout: float = READY_TIMEOUT_S, stop_event: threading.Event | None = None) -> None:
         """Until every vehicle's bridge is live and connected to its vehicle, with an attitude sample."""
@@ -210,8 +254,16 @@ def print_endpoints(slots: list[Slot], endpoint: str, hosting: bool, out=None) -
 
 
 def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir: Path | None = None,
-            json_out: bool = False, console=None, stop_event: threading.Event | None = None) -> int:
-    """Start n vehicles and serve until SIGINT/SIGTERM (or ``stop_event``); the exit status."""
+            json_out: bool = False, console=None, stop_event: threading.Event | None = None,
+            respawn: bool = False) -> int:
+    """Start n vehicles and serve until SIGINT/SIGTERM (or ``stop_event``); the exit status.
+
+    A child that dies is reported by name, vehicle and signal ("bridge of mambo1 killed by SIGKILL"). By
+    default, as PX4's and ArduPilot's SITL launchers do, that ends the session: the other children are stopped
+    and the status is 1. With ``respawn`` (``--respawn``) sim is a supervisor for the controllers and bridges:
+    a dead one is started again with its command line (the ground station sees the vehicle lost, then back),
+    at most MAX_RESPAWNS times each; a dead simulator still ends the session. ``outcome.json`` in the log
+    directory records how the session ended, every child's pid and exit, and each restart."""
     from rich.console import Console
 
     from gcs.client import GroundStation
@@ -239,24 +291,40 @@ def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir:
         for sig in (signal.SIGINT, signal.SIGTERM):
             old[sig] = signal.signal(sig, lambda signum, frame: stop_event.set())
     status = 0
+    error = None
+    restarts: list[dict] = []
     try:
         fleet.start()
         fleet.wait_ready(gs, stop_event=stop_event)
         if json_out:
+            pids = fleet.pids()
             print(json.dumps({"ok": True, "zenoh": endpoint, "hosting": not connect, "logs": str(workdir),
-                              "vehicles": [s.row() for s in fleet.slots]}), flush=True)
+                              "vehicles": [{**s.row(), "pids": pids[s.name]} for s in fleet.slots]}), flush=True)
         else:
             print_endpoints(fleet.slots, endpoint, not connect)
         while not stop_event.wait(0.2):
             d = fleet.dead()
-            if d is not None and not stop_event.wait(DEATH_GRACE_S):
-                raise FleetError(fleet.death_line(d[1]))
+            if d is None or stop_event.wait(DEATH_GRACE_S):
+                continue
+            slot, child = d
+            done = sum(1 for r in restarts if r["vehicle"] == slot.name and r["name"] == child.name)
+            if not respawn or child.name == "simulator" or done >= MAX_RESPAWNS:
+                raise FleetError(fleet.death_line(child))
+            new = fleet.respawn(slot.name, child.name)
+            restarts.append({**child.record(), "new_pid": new.proc.pid, "wall_time": time.time()})
+            msg = {"ok": True, "event": "restarted", "vehicle": slot.name, "process": child.name,
+                   "died": child.exit_line(), "pid": new.proc.pid}
+            if json_out:
+                print(json.dumps(msg), flush=True)
+            print(f"asmc-gcs sim: {child.exit_line()}; started it again (pid {new.proc.pid})", file=sys.stderr,
+                  flush=True)
     except KeyboardInterrupt:
         pass
     except FleetError as e:
         if not stop_event.is_set():  # else: the children saw the same Ctrl-C first
+            error = str(e)
             if json_out:
-                print(json.dumps({"ok": False, "error": str(e)}), flush=True)
+                print(json.dumps({"ok": False, "error": error}), flush=True)
             print(f"asmc-gcs sim: {e}; stopping the other vehicles", file=sys.stderr, flush=True)
             status = 1
     finally:
@@ -264,9 +332,21 @@ def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir:
         gs.close()
         for sig, h in old.items():
             signal.signal(sig, h)
+        _write_outcome(workdir, status, error, fleet, restarts)
     if status == 0:
         console.print(f"asmc-gcs sim: stopped {len(fleet.slots)} vehicle(s); logs in {workdir}")
     return status
+
+
+def _write_outcome(workdir: Path, status: int, error: str | None, fleet: Fleet, restarts: list[dict]) -> None:
+    """``outcome.json``: how the session ended, so a log directory says what happened after a fault."""
+    try:
+        workdir.mkdir(parents=True, exist_ok=True)
+        (workdir / "outcome.json").write_text(json.dumps(
+            {"command": "sim", "status": status, "error": error, "children": fleet.records(),
+             "restarts": restarts}, indent=1) + "\n")
+    except OSError:
+        pass
 
 
 def add_sim(sub) -> None:
@@ -287,6 +367,9 @@ def add_sim(sub) -> None:
     p.add_argument("--config", help="YAML layered over defaults and scenario")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     p.add_argument("--json", action="store_true", help="print the endpoints as one JSON line")
+    p.add_argument("--respawn", action="store_true",
+                   help="start a controller or bridge that died again (default: a dead child ends the session, "
+                        "exit 1)")
     p.set_defaults(func=cmd_sim)
 
 
@@ -299,6 +382,7 @@ def cmd_sim(args) -> int:
         raise CommandError("--speed expects a factor > 0", status=2)
     endpoint = args.zenoh or DEFAULT_ENDPOINT
     try:
-        return run_sim(cfg, args.vehicles, endpoint, connect=args.connect, workdir=args.log_dir, json_out=args.json)
+        return run_sim(cfg, args.vehicles, endpoint, connect=args.connect, workdir=args.log_dir, json_out=args.json,
+                       respawn=args.respawn)
     except FleetError as e:
         raise CommandError(str(e)) from None

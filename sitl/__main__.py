@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 from asmc_link.cli_common import add_config_args, config_from_args
@@ -21,6 +22,8 @@ def main(argv: list[str] | None = None) -> int:
     from sitl.link import ControllerSilent
     from sitl.sim import run
 
+    # SIGTERM ends the run like Ctrl-C does: the truth log is closed and the stats line printed
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         return run(cfg, args.log, args.progress, args.duration, publish_truth=args.bus)
     except ControllerSilent as e:
