@@ -16,6 +16,7 @@ Free-form places:
 - ``vehicle.profiles.<name>``: a new profile must have exactly the keys of the ``paper`` profile;
 - ``disturbance.events``: a list of ``{t_s, duration_s, force_up_n, force_ned_n: [3], torque_body_n_m: [3]}``
   (t_s and duration_s required; missing optional keys are filled with zeros);
+- ``faults.sensors``: a list of ``{t_s, duration_s, sensor, kind, value}`` (see ``_check_sensor_faults``);
 - ``scenario.references.<channel>``: ``[[t_s, value], ...]``, t_s strictly increasing from 0;
 - ``zenoh.config``: any mapping, passed through to Zenoh unvalidated.
 
@@ -409,6 +410,72 @@ def _check_events(value: Any, default: Any, path: tuple[Any, ...], source: str) 
     return out
 
 
+SENSOR_FAULT_SENSORS = ("sonar", "baro", "gyro", "accel", "mag", "flow")
+SENSOR_FAULT_KINDS = ("dropout", "out_of_range", "outlier", "bias", "nan", "absurd", "freeze")
+_SENSOR_FAULT_KEYS = ("t_s", "duration_s", "sensor", "kind", "value")
+_SENSOR_FAULT_AXES = {"sonar": 1, "baro": 1, "gyro": 3, "accel": 3, "mag": 3, "flow": 2}
+_FLOAT32_MAX = 3.4e38  # a value must travel in a MAVLink float
+
+
+def _check_sensor_faults(value: Any, default: Any, path: tuple[Any, ...], source: str) -> list[dict[str, Any]]:
+    """``faults.sensors``: each event ``{t_s, duration_s, sensor, kind, value}`` -> the same keys, value None,
+    a float or a list of floats (one per axis: 3 for gyro/accel/mag, 2 for flow vx/vy). value is required for
+    bias, optional for outlier (None: random in range) and absurd (None: 1e6), not allowed otherwise;
+    out_of_range only for sonar and flow (what can report an invalid sample)."""
+    p = _dotted(path)
+    if value is None:
+        return []
+    if not isinstance(value, list):
+        raise ConfigError(source, p, "expected a list of events {t_s, duration_s, sensor, kind, value}", value)
+    out = []
+    for i, ev in enumerate(value):
+        ep = (*path, i)
+        if not isinstance(ev, dict):
+            raise ConfigError(source, _dotted(ep), "expected a mapping {t_s, duration_s, sensor, kind, value}", ev)
+        for k in ev:
+            if k not in _SENSOR_FAULT_KEYS:
+                raise _unknown(k, _SENSOR_FAULT_KEYS, ep, source, ev[k])
+        for k in ("t_s", "duration_s", "sensor", "kind"):
+            if k not in ev:
+                raise ConfigError(source, _dotted((*ep, k)),
+                                  "missing; every sensor fault needs t_s, duration_s, sensor and kind")
+        t = _check_scalar(ev["t_s"], 0.0, (*ep, "t_s"), source)
+        d = _check_scalar(ev["duration_s"], 0.0, (*ep, "duration_s"), source)
+        if t < 0:
+            raise ConfigError(source, _dotted((*ep, "t_s")), "expected a time >= 0", t)
+        if d <= 0:
+            raise ConfigError(source, _dotted((*ep, "duration_s")), "expected a duration > 0", d)
+        sensor, kind = ev["sensor"], ev["kind"]
+        if sensor not in SENSOR_FAULT_SENSORS:
+            raise ConfigError(source, _dotted((*ep, "sensor")),
+                              f"unknown sensor; expected one of {', '.join(SENSOR_FAULT_SENSORS)}", sensor)
+        if kind not in SENSOR_FAULT_KINDS:
+            raise ConfigError(source, _dotted((*ep, "kind")),
+                              f"unknown kind; expected one of {', '.join(SENSOR_FAULT_KINDS)}", kind)
+        if kind == "out_of_range" and sensor not in ("sonar", "flow"):
+            raise ConfigError(source, _dotted((*ep, "kind")), "expected a sonar or flow sensor for out_of_range",
+                              kind)
+        v = ev.get("value")
+        vp = _dotted((*ep, "value"))
+        if v is None:
+            if kind == "bias":
+                raise ConfigError(source, vp, "missing; a bias needs a value (a number, or a list per axis)")
+        elif kind not in ("outlier", "bias", "absurd"):
+            raise ConfigError(source, vp, f"expected no value for kind {kind}", v)
+        elif isinstance(v, list):
+            n = _SENSOR_FAULT_AXES[sensor]
+            if n == 1 or len(v) != n:
+                raise ConfigError(source, vp, f"expected a number{f' or a list of {n} numbers' if n > 1 else ''}"
+                                  f" for {sensor}", v)
+            v = [_check_scalar(x, 0.0, (*ep, "value", j), source) for j, x in enumerate(v)]
+        else:
+            v = _check_scalar(v, 0.0, (*ep, "value"), source)
+        if v is not None and any(abs(x) >= _FLOAT32_MAX for x in (v if isinstance(v, list) else [v])):
+            raise ConfigError(source, vp, "expected a magnitude below 3.4e38 (a MAVLink float)", v)
+        out.append({"t_s": t, "duration_s": d, "sensor": sensor, "kind": kind, "value": v})
+    return out
+
+
 _REF_LIMITS = {
     "z": (lambda v: v >= 0.0, "expected an altitude >= 0 (the ground is at 0)"),
     "phi": (lambda v: abs(v) < math.pi / 2, "expected an angle in (-pi/2, pi/2)"),
@@ -461,9 +528,22 @@ def _check_passthrough(value: Any, default: Any, path: tuple[Any, ...], source: 
     return copy.deepcopy(value)
 
 
+def _check_signing_unsigned(value: Any, default: Any, path: tuple[Any, ...], source: str) -> list[str]:
+    """links.signing_unsigned: pymavlink message names, none of them a command (asmc_link/signing.py)."""
+    from asmc_link.signing import unsigned_list_problem  # (signing imports this module)
+
+    names = _check_list(value, default, path, source)
+    problem = unsigned_list_problem(names)
+    if problem is not None:
+        raise ConfigError(source, _dotted(path), problem, value)
+    return names
+
+
 _SPECIAL: dict[tuple[Any, ...], Callable[[Any, Any, tuple[Any, ...], str], Any]] = {
     ("vehicle", "profiles"): _check_profiles,
     ("disturbance", "events"): _check_events,
+    ("links", "signing_unsigned"): _check_signing_unsigned,
+    ("faults", "sensors"): _check_sensor_faults,
     ("scenario", "references"): _check_references,
     ("zenoh", "config"): _check_passthrough,
 }
@@ -563,6 +643,7 @@ _PORT_I = "expected a port 1..65535 (links.instance added)"
 _NONNEG = "expected a number >= 0"
 
 FAILSAFE_ACTIONS = ("none", "land")  # FS_GCS_ACTION value = index
+SENSOR_FAILSAFE_ACTIONS = ("land", "cut")  # FS_SNS_ACTION value = index
 
 RANGES: list[Rule] = [
     # autopilot limits and failsafe (asmc_link/params.py serves them as parameters)
@@ -578,6 +659,10 @@ RANGES: list[Rule] = [
     Rule("controller.failsafe.gcs_timeout_s", lambda v, c: v > 0, "expected a number > 0"),
     Rule("controller.failsafe.action", lambda v, c: v in FAILSAFE_ACTIONS,
           f"expected one of {', '.join(FAILSAFE_ACTIONS)}"),
+    Rule("controller.failsafe.sensor_timeout_s", lambda v, c: 0 < v <= 10,
+          "expected a time in (0, 10] s"),
+    Rule("controller.failsafe.sensor_action", lambda v, c: v in SENSOR_FAILSAFE_ACTIONS,
+          f"expected one of {', '.join(SENSOR_FAILSAFE_ACTIONS)}"),
     Rule("links.home.latitude_deg", lambda v, c: -90 <= v <= 90, "expected a latitude in [-90, 90]"),
     Rule("links.home.longitude_deg", lambda v, c: -180 <= v <= 180, "expected a longitude in [-180, 180]"),
 
@@ -671,9 +756,15 @@ RANGES: list[Rule] = [
     Rule("links.hil_port", lambda v, c: _port_ok(v, c, True), _PORT_I),
     Rule("links.gcs_port", lambda v, c: _port_ok(v, c, False), "expected a port 1..65535"),
     Rule("links.api_port", lambda v, c: _port_ok(v, c, True), _PORT_I),
+    Rule("links.signing_key_env", lambda v, c: v == "" or bool(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", v)),
+         "expected empty (no key from the environment) or an environment variable name"),
     # zenoh
     Rule("zenoh.mode", lambda v, c: v in ("peer", "client", "router"),
          "expected one of peer, client, router"),
+    Rule("zenoh.tls.key", lambda v, c: bool(v) == bool(c.sib("cert")),
+         "expected a key file exactly when zenoh.tls.cert is set (a certificate and its key go together)"),
+    Rule("zenoh.user", lambda v, c: v == "" or bool(re.fullmatch(r"[^\s:]+", v)),
+         "expected empty or a user name without spaces or ':'"),
     # run
     Rule("run.mode", lambda v, c: v in ("lockstep", "realtime"), "expected one of lockstep, realtime"),
     Rule("run.speed", lambda v, c: v > 0, _POS + " (real-time speed factor)"),
@@ -683,6 +774,14 @@ RANGES: list[Rule] = [
     Rule("run.physics_rate_multiple", lambda v, c: v >= 1, "expected an integer >= 1"),
     Rule("run.actuator_delay_steps", lambda v, c: v in (0, 1), "expected 0 or 1"),
     Rule("run.hil_timeout_ms", lambda v, c: v > 0, _POS),
+    Rule("run.actuator_timeout_s", lambda v, c: v > 0, _POS + " (simulated seconds without an actuator message)"),
+    # faults: HIL link fault injection (sitl/faults.py)
+    Rule("faults.seed", lambda v, c: v >= 0, "expected an integer >= 0"),
+    Rule("faults.hil.loss", lambda v, c: 0.0 <= v <= 1.0, "expected a probability in [0, 1]"),
+    Rule("faults.hil.duplicate", lambda v, c: 0.0 <= v <= 1.0, "expected a probability in [0, 1]"),
+    Rule("faults.hil.reorder", lambda v, c: 0.0 <= v <= 1.0, "expected a probability in [0, 1]"),
+    Rule("faults.hil.delay_ms", lambda v, c: v >= 0, _NONNEG),
+    Rule("faults.hil.jitter_ms", lambda v, c: v >= 0, _NONNEG),
     _rate_rule("run.truth_rate_hz"),
 ]
 

@@ -160,6 +160,8 @@ controller:
     gcs_timeout_s: 3.0        # no GCS HEARTBEAT (MAV_TYPE_GCS) for this long (vehicle time) while flying ...
     action: land              # ... does this: land | none
     require_gcs_heartbeat: true  # the failsafe is armed only once a GCS heartbeat was seen (false: from arming)
+    sensor_timeout_s: 0.2     # no usable IMU sample, or neither sonar nor baro, for this long (vehicle time) in the air ...
+    sensor_action: land       # ... does this: land (on what is left; open loop without the IMU) | cut (motors off)
   fts:
     # Adaptive backstepping fast terminal SMC, the paper's baseline [13], RECONSTRUCTED (full text not found):
     # equations, choices and how these gains were found in control/fts.py. Tuned on paper-study. Yaw slope
@@ -199,7 +201,15 @@ links:
   hil_port: 4560            # + instance; the controller listens, the simulator sends
   gcs_port: 14550           # the controller sends here and answers whoever talks from there
   api_port: 14540           # + instance; the bridge listens
+  # MAVLink 2 signing (asmc_link/signing.py), the controller's GCS link and the bridge alike. The key: a file of
+  # 64 hex digits, or a one-line passphrase whose SHA-256 is the key (MAVProxy's `signing setup`); "" = none.
   signing_key_file: ""
+  signing_key_env: ASMC_SIGNING_KEY  # else this environment variable, same two forms ("" = never); the file wins
+  # Messages accepted unsigned while signing is on (pymavlink common names). ArduPilot accepts RADIO_STATUS
+  # (and its dialect's RADIO) only: a radio modem cannot sign its link report. HEARTBEAT is not in by default:
+  # an unsigned GCS heartbeat would let anyone keep the GCS-loss failsafe from firing (PX4 lets it through for
+  # discovery). Commands, SET_* setpoints, PARAM_SET, missions and SETUP_SIGNING are refused here.
+  signing_unsigned: [RADIO_STATUS]
   home:                     # GLOBAL_POSITION_INT / HOME_POSITION: the local frame's origin (PX4 SITL's default)
     latitude_deg: 47.397742
     longitude_deg: 8.545594
@@ -210,6 +220,15 @@ zenoh:
   listen: []
   connect: ["tcp/127.0.0.1:7447"]
   config: {}                # extra Zenoh config keys, passed through
+  # A locked-down bus (asmc-gcs router --tls-cert/--mtls/--users/--acl): paths to PEM files, "" = unset.
+  # With tls.root_ca, tls.cert or user set, a peer with no listen endpoint runs as a client of the router.
+  tls:
+    root_ca: ""             # CA that signed the router's certificate (tls/ endpoints in zenoh.connect)
+    cert: ""                # this process's own certificate: its mTLS identity (ACL cert common name)
+    key: ""                 # and its private key (asmc-gcs certs DIR writes both)
+    verify_name: true       # the router's certificate must name the host in the endpoint
+  user: ""                  # user/password authentication: this process's user name (ACL username)
+  password_file: ""         # first line = the password; empty: the ASMC_ZENOH_PASSWORD environment variable
   # The bridge (asmc_link/bridge.py). Topic rates are per vehicle, on vehicle time, with a wall-clock cap.
   state_rates_hz:           # publish rate of each asmc/<vehicle>/state/<topic>; 0 = every sample
     attitude: 50.0
@@ -236,8 +255,24 @@ run:
   physics_rate_multiple: 2  # physics rate = control rate * this (RK4 steps per control step)
   actuator_delay_steps: 1   # 1: motor command for sensor step k acts from step k+1 (the Mambo's one-sample delay)
   hil_timeout_ms: 50.0      # lockstep: resend after this long without an answer
+  actuator_timeout_s: 0.2   # real time: no actuator message for this long, simulated time: the simulator stops the motors
   hil_spin_us: 150.0        # lockstep: poll the socket this long before sleeping in recv (0 = always sleep)
   truth_rate_hz: 50.0       # HIL_STATE_QUATERNION rate (ground truth; logs and estimator checks only)
   autostart: true           # arm and start the scenario at t = 0 (false: wait for arm + MAV_CMD_MISSION_START)
   duration_s: 0.0           # simulated time to run; 0 = the scenario's duration
   log_flush_ms: 100.0       # onboard and simulator logs reach the disk at least this often (simulated time)
+
+faults:                       # fault injection, all off by default
+  seed: 0                     # the faults' own random stream (the world's sensor noise is unchanged by it)
+  hil:                        # applied inside the simulator to both directions of the HIL link
+    loss: 0.0                 # probability that a datagram is dropped
+    duplicate: 0.0            # probability that a datagram is delivered twice
+    reorder: 0.0              # probability that a datagram is held back and delivered after the next one
+    delay_ms: 0.0             # fixed extra latency, wall time
+    jitter_ms: 0.0            # plus uniform [0, jitter_ms]
+  # Sensor faults applied by the simulator (sitl/sensor_faults.py), active for t_s <= t < t_s + duration_s:
+  # {t_s, duration_s, sensor: sonar|baro|gyro|accel|mag|flow, kind, value}. Kinds: dropout (no sample),
+  # out_of_range (sonar/flow: reported invalid), outlier (replaced by value, or random in range without one),
+  # bias (value added; a number for every axis or a list per axis), nan, absurd (value, default 1e6),
+  # freeze (stuck at the last sample). Values in the sensor's units: m, Pa, rad/s, m/s^2, gauss, m/s.
+  sensors: []
