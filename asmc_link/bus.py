@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import queue
 import struct
 import time
@@ -35,25 +36,102 @@ LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 
 # ---- sessions -----------------------------------------------------------------------------------------
 
+PASSWORD_ENV = "ASMC_ZENOH_PASSWORD"
+TLS_KEY = "transport/link/tls"
+
+
+def _secured(zenoh_cfg: dict) -> bool:
+    tls = zenoh_cfg.get("tls") or {}
+    return bool(tls.get("root_ca") or tls.get("cert") or zenoh_cfg.get("user"))
+
+
+def _read_password(zenoh_cfg: dict) -> str:
+    path = zenoh_cfg.get("password_file") or ""
+    if path:
+        try:
+            with open(path, encoding="utf-8") as f:
+                pw = f.readline().rstrip("\r\n")
+        except OSError as e:
+            raise ValueError(f"zenoh.password_file = {path!r}: cannot read it ({e.strerror or e})") from None
+        if not pw:
+            raise ValueError(f"zenoh.password_file = {path!r}: the first line (the password) is empty")
+        return pw
+    pw = os.environ.get(PASSWORD_ENV, "")
+    if not pw:
+        raise ValueError(f"zenoh.user = {zenoh_cfg.get('user')!r} needs a password: set zenoh.password_file "
+                         f"or the {PASSWORD_ENV} environment variable")
+    return pw
+
+
+def security_keys(zenoh_cfg: dict) -> dict[str, Any]:
+    """The Zenoh config keys (path -> value) of the ``zenoh.tls`` and ``zenoh.user`` settings.
+
+    ``tls.root_ca`` checks the router's certificate (and, on a listener, the clients'); ``tls.cert`` and
+    ``tls.key`` are this process's own identity, presented to the router (mTLS: the ACL's certificate common
+    name) and used by its own TLS listeners; ``tls.mtls`` (default: true when a certificate is given) makes
+    this process's TLS listeners require client certificates; ``tls.verify_name`` false skips the check that
+    the router's certificate names the host connected to. ``user`` with ``password_file`` (or the
+    ``ASMC_ZENOH_PASSWORD`` variable; never put a password in a config file) is Zenoh's user/password
+    authentication (the ACL's username).
+    """
+    keys: dict[str, Any] = {}
+    tls = zenoh_cfg.get("tls") or {}
+    cert, key = tls.get("cert") or "", tls.get("key") or ""
+    if bool(cert) != bool(key):
+        raise ValueError("zenoh.tls.cert and zenoh.tls.key go together: set both or neither")
+    for name in ("root_ca", "cert", "key"):
+        path = tls.get(name) or ""
+        if path and not os.path.isfile(path):
+            raise ValueError(f"zenoh.tls.{name} = {path!r}: no such file")
+    if tls.get("root_ca"):
+        keys[f"{TLS_KEY}/root_ca_certificate"] = os.path.abspath(tls["root_ca"])
+    if cert:
+        cert, key = os.path.abspath(cert), os.path.abspath(key)
+        keys.update({f"{TLS_KEY}/connect_certificate": cert, f"{TLS_KEY}/connect_private_key": key,
+                     f"{TLS_KEY}/listen_certificate": cert, f"{TLS_KEY}/listen_private_key": key})
+    mtls = tls.get("mtls")
+    if mtls is None:
+        mtls = bool(cert)
+    if mtls:
+        keys[f"{TLS_KEY}/enable_mtls"] = True
+    if tls.get("verify_name") is False:
+        keys[f"{TLS_KEY}/verify_name_on_connect"] = False
+    user = zenoh_cfg.get("user") or ""
+    if user:
+        keys["transport/auth/usrpwd/user"] = user
+        keys["transport/auth/usrpwd/password"] = _read_password(zenoh_cfg)
+    return keys
+
+
 def make_config(zenoh_cfg: dict, mode_override: str | None = None) -> zenoh.Config:
     """A zenoh.Config from the ``zenoh:`` section: mode, listen and connect endpoints, multicast scouting
-    off, then every key of ``zenoh_cfg['config']`` inserted as it stands (keys are Zenoh config paths such
-    as ``transport/unicast/max_links``; values are any JSON value).
+    off, the security settings (``tls``, ``user``, ``password_file``: see ``security_keys``), then every key
+    of ``zenoh_cfg['config']`` inserted as it stands (keys are Zenoh config paths such as
+    ``transport/unicast/max_links``; values are any JSON value).
 
     A peer with no listen endpoint listens on ``tcp/127.0.0.1:<any free port>``: other peers learn it by
     gossip through the peer they connect to, so every process on the machine reaches every other one
-    directly while nothing binds beyond loopback (DESIGN.md section 2).
+    directly while nothing binds beyond loopback (DESIGN.md section 2). A secured peer (``tls.root_ca``,
+    ``tls.cert`` or ``user`` set) with no listen endpoint runs as a Zenoh *client* of the router instead: a
+    listener of its own would let local processes past the router's authentication and access control, and
+    a Zenoh 1.9+ router no longer forwards between peers that are not linked to each other (failover
+    brokering is gone). A client needs the router up when it opens (Zenoh fails at once otherwise).
     """
     mode = mode_override or zenoh_cfg.get("mode", "peer")
     listen = list(zenoh_cfg.get("listen") or [])
     connect = list(zenoh_cfg.get("connect") or [])
     if not listen and mode == "peer":
-        listen = [LOOPBACK_ANY_PORT]
+        if _secured(zenoh_cfg):
+            mode = "client"
+        else:
+            listen = [LOOPBACK_ANY_PORT]
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("listen/endpoints", json.dumps(listen))
     conf.insert_json5("connect/endpoints", json.dumps(connect))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    for key, value in security_keys(zenoh_cfg).items():
+        conf.insert_json5(key, json.dumps(value))
     for key, value in (zenoh_cfg.get("config") or {}).items():
         try:
             conf.insert_json5(str(key), json.dumps(value))

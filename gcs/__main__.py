@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from gcs import commands, commands_analysis, commands_vehicle
+from gcs import certs, commands, commands_analysis, commands_vehicle
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -16,6 +16,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands_analysis.add_compare(sub)
     commands_analysis.add_report(sub)
     commands_vehicle.add_vehicle_commands(sub)
+    certs.add_certs(sub)
     return ap
 
 

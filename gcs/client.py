@@ -399,7 +399,8 @@ class GroundStation:
         if not self.is_live(vehicle, timeout=0.5 if self._young() else 0.2):
             live = self.live_vehicles(timeout=0.2)
             return NoSuchVehicle(f"no vehicle {vehicle!r} on the bus (live: {', '.join(live) or 'none'})")
-        return CommandTimeout(f"no answer to {what} from the bridge of {vehicle} within {timeout:g} s")
+        return CommandTimeout(f"no answer to {what} from the bridge of {vehicle} within {timeout:g} s "
+                              "(denied or no reply: a router's access control drops a query it denies)")
 
     def _request(self, vehicle: str, key: str, what: str, payload: Any, timeout: float) -> list[zenoh.Reply]:
         replies = self._get(key, payload=payload, timeout=timeout)

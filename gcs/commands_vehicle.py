@@ -69,6 +69,9 @@ def add_bus_args(p: argparse.ArgumentParser, vehicle: bool = True, timeout: bool
                         "zenoh.connect, tcp/127.0.0.1:7447, where `asmc-gcs sim` listens)")
     g.add_argument("--zenoh-listen", action="store_true",
                    help="listen on --zenoh ENDPOINT instead of connecting (the bridges connect to this GCS)")
+    g.add_argument("--config", metavar="FILE", help="YAML layered over the defaults (its zenoh: section counts)")
+    g.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="configuration override, e.g. zenoh.tls.root_ca=ca.pem (repeatable)")
     if vehicle:
         g.add_argument("--vehicle", metavar="NAME", help="vehicle name (default: the only live vehicle)")
     if timeout:
@@ -82,9 +85,13 @@ def _sub(sub, name: str, help_: str, description: str | None = None) -> argparse
 
 
 def zenoh_section(args: argparse.Namespace) -> dict:
-    from asmc_link.config import load_config
+    from asmc_link.config import ConfigError, load_config
 
-    zc = dict(load_config()["zenoh"])
+    try:
+        zc = dict(load_config(config_file=getattr(args, "config", None),
+                              overrides=getattr(args, "overrides", None) or ())["zenoh"])
+    except ConfigError as e:
+        raise VehicleCommandError(str(e), EXIT_USAGE) from None
     ep = getattr(args, "zenoh", None)
     if ep:
         if getattr(args, "zenoh_listen", False):
@@ -527,21 +534,25 @@ def cmd_record(args):
 def add_router(sub) -> None:
     p = _sub(sub, "router", "run a Zenoh router for vehicles and ground stations on several machines",
              "A Zenoh session in router mode (asmc-gcs router; zenohd with the same keys does the same). Point "
-             "each process's zenoh.connect at it. Ctrl-C stops it.")
-    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447)")
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                   help="another router to connect to (repeatable)")
+             "each process's zenoh.connect at it. Ctrl-C stops it. A locked-down bus: --tls-cert/--tls-key "
+             "(--mtls), --users, --acl (formats in gcs/router.py and the README).")
+    from gcs.router import add_arguments
+
+    add_arguments(p)
     p.set_defaults(func=cmd_router)
 
 
 def cmd_router(args):
-    from gcs.router import DEFAULT_LISTEN, run_router
+    from gcs.router import RouterConfigError, run_router, zenoh_cfg_from_args
 
     try:
-        return run_router(args.listen or DEFAULT_LISTEN, connect=args.connect)
+        zcfg = zenoh_cfg_from_args(args)
+    except RouterConfigError as e:
+        raise VehicleCommandError(str(e), EXIT_USAGE) from None
+    try:
+        return run_router(zenoh_cfg=zcfg)
     except Exception as e:  # zenoh: address in use, bad endpoint
-        raise VehicleCommandError(f"cannot run the router on {', '.join(args.listen or DEFAULT_LISTEN)}: "
+        raise VehicleCommandError(f"cannot run the router on {', '.join(zcfg['listen'])}: "
                                   f"{str(e).splitlines()[0]}") from None
 
 
