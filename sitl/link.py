@@ -6,16 +6,23 @@ step k - D (D = run.actuator_delay_steps: 0 is strict lockstep, 1 adds the Mambo
 the two processes work in parallel). Nothing can deadlock: without an answer for `timeout_s` it resends every
 step from the one awaited on, counts the resend, and tries again; a controller that never answers is reported
 after `give_up_s`.
+
+Fault injection (``faults.hil``, sitl/faults.py) sits here, on both directions: sensor datagrams (and their
+resends) pass the outgoing HilFaults before the socket, actuator answers pass the incoming one after it.
+Delayed datagrams are sent / taken when due, at the link's next call (every step; lockstep waits wake up for
+them). With every fault off the plain path runs, unchanged apart from one ``is None`` test per call.
 """
 
 from __future__ import annotations
 
 import socket
 import time
+from collections import deque
 from dataclasses import dataclass, fields
 
 from asmc_link.hil_link import HIL_FLAG_LOCKSTEP, SIM_COMPONENT_ID
 from asmc_link.mavio import RxStats, mavlink, new_mav, parse_datagram, udp_socket
+from sitl.faults import HilFaults, HilFaultStats
 
 
 def spin_recv(sock: socket.socket, spin_s: float) -> bytes | None:
@@ -54,7 +61,8 @@ class SimLinkStats:
 
 class SimLink:
     def __init__(self, controller_addr: tuple[str, int], sysid: int, step_us: int, timeout_s: float,
-                 give_up_s: float = 30.0, bind_host: str = "127.0.0.1", spin_s: float = 0.0):
+                 give_up_s: float = 30.0, bind_host: str = "127.0.0.1", spin_s: float = 0.0,
+                 faults: tuple[HilFaults, HilFaults] | None = None):
         self.addr = controller_addr
         self.sock = udp_socket(bind_host, 0)
         self.mav = new_mav(sysid, SIM_COMPONENT_ID)
@@ -69,14 +77,22 @@ class SimLink:
         self.lockstep_peer = False
         self._last_answered = -1
         self.spin_s = spin_s
+        # (outgoing, incoming) fault injectors, None: no faults (the plain path)
+        self._fout, self._fin = faults if faults is not None else (None, None)
+        self._ready: deque[bytes] = deque()  # incoming datagrams delivered by the faults, not yet looked at
 
     def send_step(self, k: int, datagram: bytes) -> None:
         self._history[k] = datagram
-        self.sock.sendto(datagram, self.addr)
+        if self._fout is None:
+            self.sock.sendto(datagram, self.addr)
+        else:
+            self._send_faulty(datagram)
         self.stats.sent += 1
 
     def wait_answer(self, j: int) -> tuple[float, float, float, float]:
         """Lockstep: block until the answer to step j; resend steps j.. on timeout."""
+        if self._fin is not None:
+            return self._wait_answer_faulty(j)
         sock = self.sock
         data = spin_recv(sock, self.spin_s) if self.spin_s > 0 else None
         if data is not None and self._take(data, j):
@@ -113,12 +129,24 @@ class SimLink:
         sock = self.sock
         sock.settimeout(0.0)
         got = False
+        fin = self._fin
+        if fin is not None:
+            now = time.perf_counter()
+            self._flush_out(now)
+            ready = self._ready
+            ready.extend(fin.due(now))
         while True:
             try:
                 data = sock.recv(2048)
             except (BlockingIOError, TimeoutError, ConnectionRefusedError):
                 break
+            if fin is not None:
+                ready.extend(fin.offer(data, now))
+                continue
             got = self._take(data, j, newest=True) or got
+        if fin is not None:
+            while ready:
+                got = self._take(ready.popleft(), j, newest=True) or got
         if not got and self._last_answered < j:
             self.stats.missed += 1
         self._history.clear()
@@ -141,6 +169,85 @@ class SimLink:
             else:
                 self.stats.stale += 1
         return ok
+
+    # -- fault injection (only with faults.hil active) --
+
+    def _flush_out(self, now_s: float) -> None:
+        """Send the delayed sensor datagrams that are due."""
+        for d in self._fout.due(now_s):
+            self.sock.sendto(d, self.addr)
+
+    @property
+    def faulty(self) -> bool:
+        """Fault injection is on (faults.hil has a non-zero setting)."""
+        return self._fout is not None
+
+    def send_due_until(self, deadline_s: float) -> None:
+        """Real time, between steps: sleep until perf_counter() = deadline_s, sending each delayed sensor
+        datagram when it is due rather than at the next step (the delay is not rounded up to a step)."""
+        fout, clock = self._fout, time.perf_counter
+        while (due := fout.next_due_s()) is not None and due < deadline_s:
+            now = clock()
+            if due > now:
+                time.sleep(due - now)
+            self._flush_out(clock())
+
+    def _send_faulty(self, datagram: bytes) -> None:
+        now = time.perf_counter()
+        self._flush_out(now)  # earlier datagrams first
+        for d in self._fout.offer(datagram, now):
+            self.sock.sendto(d, self.addr)
+
+    def _wait_answer_faulty(self, j: int) -> tuple[float, float, float, float]:
+        """wait_answer through the injected faults: besides the socket, the loop wakes up when a delayed
+        datagram of either direction is due; the resend timer restarts on every datagram that arrives, as in
+        the plain path."""
+        sock, fout, fin, ready = self.sock, self._fout, self._fin, self._ready
+        clock = time.perf_counter
+        started = time.monotonic()
+        resend_at = clock() + self.timeout_s
+        while True:
+            now = clock()
+            self._flush_out(now)
+            ready.extend(fin.due(now))
+            while ready:
+                if self._take(ready.popleft(), j):
+                    return self._answered(j)
+            if now >= resend_at:
+                self.stats.timeouts += 1
+                if time.monotonic() - started > self.give_up_s:
+                    raise ControllerSilent(
+                        f"no HIL_ACTUATOR_CONTROLS from the controller at {self.addr[0]}:{self.addr[1]} "
+                        f"for {self.give_up_s:.0f} s (step {j})")
+                for k in sorted(self._history):
+                    if k >= j:
+                        self._send_faulty(self._history[k])
+                        self.stats.resent += 1
+                resend_at = now + self.timeout_s
+                continue
+            wake = resend_at
+            for f in (fout, fin):
+                d = f.next_due_s()
+                if d is not None and d < wake:
+                    wake = d
+            sock.settimeout(max(wake - now, 1e-5))
+            try:
+                data = sock.recv(2048)
+            except (TimeoutError, BlockingIOError, ConnectionRefusedError):
+                continue
+            now = clock()
+            resend_at = now + self.timeout_s
+            ready.extend(fin.offer(data, now))
+
+    def fault_stats(self) -> dict[str, int]:
+        """Injected faults per direction (`_out`: sensor datagrams, `_in`: actuator answers); zeros without
+        faults, so the stats line has the same keys either way."""
+        out: dict[str, int] = {}
+        for suffix, f in (("out", self._fout), ("in", self._fin)):
+            st = f.stats if f is not None else HilFaultStats()
+            for name, v in vars(st).items():
+                out[f"fault_{name}_{suffix}"] = v
+        return out
 
     def close(self) -> None:
         self.sock.close()
