@@ -10,6 +10,16 @@ Flight states (MAVLink system status in brackets):
     LANDING  [ACTIVE]   descending along a ramp; disarms on touchdown
     FAILSAFE [CRITICAL] landing because of a failsafe; disarms on touchdown
 
+Sensor-loss failsafe (controller.failsafe.sensor_timeout_s / sensor_action, parameters FS_SNS_TIMEOUT /
+FS_SNS_ACTION): `health.SensorHealth` tracks, per sensor, the vehicle time of the last sample the estimator
+could use. In the air, no usable IMU sample (gyro and accelerometer) for the timeout, or neither sonar nor
+baro (no altitude sensor), trips it once per flight: `cut` stops the motors at once (disarm); `land` without
+the altitude sensors is the closed-loop failsafe landing on the inertial estimate (with a time backstop: motors
+off after the ramp's time plus ALT_LOSS_EXTRA_S), and without the IMU, which nothing can replace, an open-loop
+level descent: all four motors at OPEN_LOOP_THRUST of the nominal hover thrust for the time a fall from the last
+estimated altitude takes at that thrust, plus OPEN_LOOP_SETTLE_S, then motors off. Sensor lost/back transitions
+are events (STATUSTEXT), reported in the air only (sonar and flow not below QUIET_ALT_M: below their range).
+
 The state's number is the HEARTBEAT custom_mode (and MAV_CMD_DO_SET_MODE's custom mode). Commands arrive through
 the GCS link, which asks `deny_<command>` first: None means allowed, a string is the reason for a denial, and
 then nothing changes. The command methods themselves only act.
@@ -24,6 +34,8 @@ from asmc_link import config as cfgmod
 from asmc_link.control.base import ControlOutput, Estimate, Reference
 from asmc_link.control.factory import make_controller
 from asmc_link.estimation.estimator import Estimator
+from asmc_link.health import ALL as REPORT_ALL
+from asmc_link.health import BARO, FLOW, IMU, SONAR, SensorHealth
 from asmc_link.hil_link import SensorStep
 from asmc_link.mixer import Mixer
 from asmc_link.scenario import ReferenceSchedule
@@ -62,6 +74,15 @@ TOUCHDOWN_HOLD_S = 0.5
 LAND_FLOOR_M = -0.2  # the landing ramp ends below the ground, so the vehicle is pressed onto it
 LAND_FLOOR_MAX_ALT_M = 0.3  # ramp at the floor and the estimate below this: landed (the estimate is poor
                             # within the sonar's minimum range, so it cannot be asked for a clean zero)
+OPEN_LOOP_THRUST = 0.9  # IMU lost, action land: this fraction of the nominal hover thrust, level, open loop
+OPEN_LOOP_SETTLE_S = 0.5  # ... for the fall time at that thrust plus this, then motors off
+ALT_LOSS_EXTRA_S = 2.0  # altitude sensors lost, action land: motors off at the latest this long after the ramp
+HIL_SILENCE_MIN_S = 0.5  # no sensor datagram at all: at least this long (wall), so that a scheduling stall of a
+                         # loaded machine is not taken for a dead simulator
+MAX_COAST_STEPS = 20  # a gap of up to this many lost sensor steps (real time) is integrated on the held IMU
+                      # sample; a longer one is a stall or a restart and is not bridged
+QUIET_ALT_M = 0.15  # below this estimated altitude sonar and flow losses are expected (their minimum range)
+REPORT_LOW = REPORT_ALL & ~((1 << SONAR) | (1 << FLOW))
 
 
 class Autopilot:
@@ -69,6 +90,9 @@ class Autopilot:
         self.cfg = cfg
         self.nominal = cfgmod.vehicle_params(cfg)
         self.dt_s = 1.0 / float(cfg["run"]["control_rate_hz"])
+        self._step_us = 1e6 * self.dt_s
+        self._last_us: int | None = None
+        self.coasted_steps = 0  # lost sensor steps (real time) the estimator predicted through
         self.estimator = Estimator.from_config(cfg)
         self.controller = make_controller(cfg["controller"], self.nominal)
         self.mixer = Mixer(self.nominal)
@@ -94,6 +118,21 @@ class Autopilot:
         self.descent_rate_m_s = float(limits.get("descent_rate_m_s", DESCENT_RATE_M_S))
         self._w_max = self.nominal.w_max_rad_s
         self._wbar = 0.0
+        fs = cfg.get("controller", {}).get("failsafe", {})
+        self.sensor_timeout_s = float(fs.get("sensor_timeout_s", 0.2))
+        self.sensor_action = str(fs.get("sensor_action", "land"))
+        self.health = SensorHealth(self.sensor_timeout_s)
+        self._imu_fs = self._alt_fs = self._link_fs = False  # tripped this flight (cleared by arming)
+        self._motors_off_s: float | None = None  # failsafe landing: motors off at this vehicle time at the latest
+        self._open_loop = False  # IMU-loss landing: motors held at _w_open_loop
+        n = self.nominal
+        self._w_open_loop = math.sqrt(OPEN_LOOP_THRUST * n.mass_kg * n.g_m_s2 / (4.0 * n.kt_n_s2))
+
+    def set_sensor_failsafe(self, timeout_s: float, action: str) -> None:
+        """FS_SNS_TIMEOUT / FS_SNS_ACTION changed (the GCS link's parameters)."""
+        self.sensor_timeout_s = float(timeout_s)
+        self.sensor_action = action
+        self.health.timeout_s = float(timeout_s)
 
     # ---- commands (the GCS link validates and answers; these only act) -------------------------------
     @property
@@ -109,6 +148,8 @@ class Autopilot:
     def deny_arm(self) -> str | None:
         if self.est is None:
             return "no sensor data yet"
+        if self.health.imu_lost:
+            return "IMU unhealthy"
         if self.state == FlightState.DISARMED and not self.known_landed:
             if not self.on_ground:  # disarmed in flight: wait until the estimate says it is down
                 return f"not on the ground ({self.est.z_m:.2f} m)"
@@ -155,6 +196,9 @@ class Autopilot:
     def arm(self) -> None:
         self.state = FlightState.ARMED
         self.controller.reset()
+        self.health.restart(self.t_s)
+        self._imu_fs = self._alt_fs = self._link_fs = self._open_loop = False
+        self._motors_off_s = None
         self.events.append("Armed")
 
     def disarm(self, landed: bool = False) -> None:
@@ -246,16 +290,59 @@ class Autopilot:
 
     def tick(self, step: SensorStep) -> tuple[float, float, float, float]:
         """Run one control period on a sensor step; returns motor speeds / w_max."""
-        self.t_s = step.time_usec * 1e-6
-        est = self.estimator.update(step.gyro, step.accel, step.mag, step.pressure_pa, step.sonar, step.flow,
-                                    self.state in ON_GROUND)
+        t = self.t_s = step.time_usec * 1e-6
+        estimator = self.estimator
+        att, alt = estimator.attitude, estimator.altitude
+        sonar, pressure, mag, flow = step.sonar, step.pressure_pa, step.mag, step.flow
+        # what the estimator makes of this tick's samples, from its counters (health monitor)
+        g0 = att.gyro_rejected
+        s0 = alt.sonar_used if sonar is not None else 0
+        b0 = alt.baro_used if pressure is not None else 0
+        m0 = att.mag_rejected + att.mag_gated if mag is not None else 0
+        f0 = att.flow_rejected + att.flow_invalid if flow is not None else 0
+        on_ground = self.state in ON_GROUND
+        last, self._last_us = self._last_us, step.time_usec
+        if last is not None:
+            # Real time loses steps: predict through the gap on this step's IMU sample (zero-order hold), so
+            # the estimate's time keeps up with the vehicle's. Lockstep never has a gap.
+            gap = int(round((step.time_usec - last) / self._step_us))
+            if 1 < gap <= MAX_COAST_STEPS:
+                self.coasted_steps += gap - 1
+                for _ in range(gap - 1):
+                    estimator.update(step.gyro, step.accel, None, None, None, None, on_ground)
+        est = estimator.update(step.gyro, step.accel, mag, pressure, sonar, flow, on_ground)
         self.est = est
         if self.autostart and self.state == FlightState.DISARMED:
             self.autostart = False
             self.arm()
             self.mission_start()
         st = self.state
-        if st in AIRBORNE:
+        airborne = st in AIRBORNE
+        health = self.health
+        hev = health.update(
+            t, att.gyro_rejected == g0 and att.accel_ok,
+            None if pressure is None else alt.baro_used != b0,
+            None if sonar is None else alt.sonar_used != s0,
+            None if mag is None else att.mag_rejected + att.mag_gated == m0,
+            None if flow is None else att.flow_rejected + att.flow_invalid == f0,
+            (REPORT_ALL if est.z_m >= QUIET_ALT_M else REPORT_LOW) if airborne else 0)
+        if hev is not None:
+            self.events.extend(hev)
+        if airborne and (health.n_lost or self._motors_off_s is not None):
+            lost = health.lost
+            if (lost[IMU] and not self._imu_fs) or (lost[SONAR] and lost[BARO] and not self._alt_fs):
+                self._sensor_failsafe()
+                st = self.state
+            elif self._motors_off_s is not None and t >= self._motors_off_s:
+                self.events.append("Failsafe: motors off")
+                self.disarm()
+                st = self.state
+        if self._open_loop and st in AIRBORNE:
+            wo = self._w_open_loop
+            w = (wo, wo, wo, wo)
+            self.ref = self._hold_ref(0.0, 0.0, 0.0, est.psi_rad)
+            self.out = IDLE_OUTPUT
+        elif st in AIRBORNE:
             ref = self._reference()
             self.ref = ref
             out = self.controller.step(est, ref, self._wbar, self.dt_s)
@@ -278,6 +365,55 @@ class Autopilot:
         inv = 1.0 / self._w_max
         self.motors_norm = (w[0] * inv, w[1] * inv, w[2] * inv, w[3] * inv)
         return self.motors_norm
+
+    # ---- sensor-loss failsafe -----------------------------------------------------------------------
+    def _sensor_failsafe(self) -> None:
+        """The IMU, or both altitude sensors, lost in the air (see the module docstring). Trips once per flight
+        and cause; an IMU loss during an altitude-loss landing still escalates."""
+        imu = self.health.imu_lost and not self._imu_fs
+        if imu:
+            self._imu_fs = True
+            what = "IMU invalid"
+        else:
+            self._alt_fs = True
+            what = "Altitude sensors lost"
+        if self.sensor_action == "cut":
+            self.events.append(f"{what}: failsafe cut")
+            self.disarm()
+            return
+        est = self.est
+        if imu:
+            a = (1.0 - OPEN_LOOP_THRUST) * self.nominal.g_m_s2
+            h0 = max(0.0, est.z_m) if est is not None else 0.0
+            v0 = est.vz_m_s if est is not None else 0.0
+            fall_s = (v0 + math.sqrt(max(0.0, v0 * v0 + 2.0 * a * h0))) / a
+            self._open_loop = True
+            self._motors_off_s = self.t_s + max(0.0, fall_s) + OPEN_LOOP_SETTLE_S
+            self.state = FlightState.FAILSAFE
+            self.events.append(f"{what}: failsafe land, open loop {self._motors_off_s - self.t_s:.1f} s")
+            return
+        self.events.append(f"{what}: failsafe land")
+        self.land(failsafe=True)
+        self._motors_off_s = self.t_s + (max(0.0, self._ramp_z) - LAND_FLOOR_M) / self.descent_rate_m_s \
+            + ALT_LOSS_EXTRA_S
+
+    def sensors_silent(self, silent_s: float, speed: float = 1.0) -> None:
+        """No HIL_SENSOR datagram at all for silent_s of wall time (the controller's idle path, real time only:
+        in lockstep the vehicle's time stands still); speed: the real-time factor (vehicle s per wall s). Trips
+        after sensor_timeout_s of vehicle time, and not before HIL_SILENCE_MIN_S of wall time. Nothing can be
+        commanded without steps, so: cut disarms at once; land puts the vehicle in the failsafe landing it flies
+        when (if) the sensors come back."""
+        if self._link_fs or self.state not in AIRBORNE or silent_s < HIL_SILENCE_MIN_S \
+                or silent_s * speed < self.sensor_timeout_s:
+            return
+        self._link_fs = True
+        what = f"No sensor data for {silent_s:.1f} s"
+        if self.sensor_action == "cut":
+            self.events.append(f"{what}: failsafe cut")
+            self.disarm()
+        else:
+            self.events.append(f"{what}: failsafe land")
+            self.land(failsafe=True)
 
     def log_row(self) -> list[float]:
         est, ref, out = self.est, self.ref, self.out

@@ -15,6 +15,8 @@ Naming (at most 16 characters, the MAVLink param_id limit; upper case; index ord
     LND_DESC_RATE           landing ramp rate, m/s
     FS_GCS_TIMEOUT          GCS heartbeat loss timeout, s of vehicle time
     FS_GCS_ACTION           what GCS loss does while flying: 0 none, 1 land
+    FS_SNS_TIMEOUT          sensor loss timeout (no usable IMU, or neither sonar nor baro), s of vehicle time
+    FS_SNS_ACTION           what sensor loss does in the air: 0 land, 1 cut (motors off)
 
 The gains are the controller's own (`get_gain` / `set_gain`, validated there, settable in flight); the autopilot
 values live in `AutopilotSettings`, seeded from `controller.limits` and `controller.failsafe`.
@@ -33,6 +35,7 @@ CHANNEL_TAGS = {"z": "Z", "phi": "PHI", "theta": "THE", "psi": "PSI"}
 GAIN_ABBREV = {"boundary_layer": "BL"}
 PARAM_ID_LEN = 16
 FAILSAFE_ACTIONS = cfgmod.FAILSAFE_ACTIONS  # FS_GCS_ACTION value = index
+SENSOR_FAILSAFE_ACTIONS = cfgmod.SENSOR_FAILSAFE_ACTIONS  # FS_SNS_ACTION value = index
 
 
 def f32(v: float) -> float:
@@ -64,6 +67,8 @@ class AutopilotSettings:
     gcs_timeout_s: float
     failsafe_action: str
     require_gcs_heartbeat: bool
+    sensor_timeout_s: float = 0.2
+    sensor_action: str = "land"
 
     @classmethod
     def from_config(cls, cfg: dict) -> AutopilotSettings:
@@ -71,7 +76,8 @@ class AutopilotSettings:
         fs = cfg["controller"]["failsafe"]
         s = cls(float(lim["min_altitude_m"]), float(lim["max_altitude_m"]), float(lim["max_tilt_rad"]),
                 float(lim["takeoff_altitude_m"]), float(lim["climb_rate_m_s"]), float(lim["descent_rate_m_s"]),
-                float(fs["gcs_timeout_s"]), str(fs["action"]), bool(fs["require_gcs_heartbeat"]))
+                float(fs["gcs_timeout_s"]), str(fs["action"]), bool(fs["require_gcs_heartbeat"]),
+                float(fs.get("sensor_timeout_s", 0.2)), str(fs.get("sensor_action", "land")))
         err = s.problem()
         if err is not None:
             path, what, value = err
@@ -99,6 +105,11 @@ class AutopilotSettings:
         if self.failsafe_action not in FAILSAFE_ACTIONS:
             return ("controller.failsafe.action", f"expected one of {', '.join(FAILSAFE_ACTIONS)}",
                     self.failsafe_action)
+        if not 0.0 < self.sensor_timeout_s <= 10.0:
+            return "controller.failsafe.sensor_timeout_s", "expected a time in (0, 10] s", self.sensor_timeout_s
+        if self.sensor_action not in SENSOR_FAILSAFE_ACTIONS:
+            return ("controller.failsafe.sensor_action", f"expected one of {', '.join(SENSOR_FAILSAFE_ACTIONS)}",
+                    self.sensor_action)
         return None
 
 
@@ -136,6 +147,10 @@ class ParamTable:
             self._add(name, (lambda a=attr: getattr(settings, a)), (lambda v, a=attr: self._set_setting(a, v)))
         self._add("FS_GCS_ACTION", lambda: float(FAILSAFE_ACTIONS.index(settings.failsafe_action)),
                   self._set_action)
+        self._add("FS_SNS_TIMEOUT", lambda: settings.sensor_timeout_s,
+                  lambda v: self._set_setting("sensor_timeout_s", v))
+        self._add("FS_SNS_ACTION", lambda: float(SENSOR_FAILSAFE_ACTIONS.index(settings.sensor_action)),
+                  self._set_sensor_action)
         self._index = {p.name: i for i, p in enumerate(self._params)}
         if len(self._index) != len(self._params):
             raise ValueError("duplicate parameter names")
@@ -157,6 +172,13 @@ class ParamTable:
         if v not in (0.0, 1.0):
             raise ValueError("must be 0 (none) or 1 (land)")
         self.settings.failsafe_action = FAILSAFE_ACTIONS[int(v)]
+
+    def _set_sensor_action(self, v: float) -> None:
+        if v not in (0.0, 1.0):
+            raise ValueError("must be 0 (land) or 1 (cut)")
+        self.settings.sensor_action = SENSOR_FAILSAFE_ACTIONS[int(v)]
+        if self._on_settings_change is not None:
+            self._on_settings_change()
 
     # ---- access ----
     def __len__(self) -> int:

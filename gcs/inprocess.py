@@ -16,7 +16,10 @@ def to_step(s) -> SensorStep:
     without the float32 rounding)."""
     ax, ay, az, gx, gy, gz = s.imu
     f = s.flow
-    return SensorStep(s.time_usec, (gx, gy, gz), (ax, ay, az), s.mag,
+    miss = s.missing  # a sensor fault's dropout: what HilLink makes of clear fields_updated bits
+    nan3 = (float("nan"),) * 3
+    return SensorStep(s.time_usec, nan3 if miss & (0b111 << 3) else (gx, gy, gz),
+                      nan3 if miss & 0b111 else (ax, ay, az), None if miss & (0b111 << 6) else s.mag,
                       s.baro[0] if s.baro is not None else None, s.sonar, None,
                       (f[0], f[1], f[3]) if f is not None else None)
 

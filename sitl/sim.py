@@ -15,8 +15,9 @@ from asmc_link.binlog import BinLogWriter
 from asmc_link.hil_link import BARO_BIT, MAG_BITS
 from asmc_link.mavio import mavlink as mavlink_consts
 from asmc_link.mavio import pack
-from sitl import disturbances, sensors
+from sitl import disturbances, sensor_faults, sensors
 from sitl.clock import RealTimeClock
+from sitl.faults import hil_faults_from_config
 from sitl.link import SimLink
 from sitl.plant import Plant
 
@@ -50,6 +51,7 @@ class SensorSample(NamedTuple):
     sonar: tuple | None  # distance_m, valid (when sampled this step)
     truth_due: bool  # HIL_STATE_QUATERNION goes out this step
     flow: tuple | None = None  # vx_body_m_s, vy_body_m_s, ground_distance_m, quality (when sampled this step)
+    missing: int = 0  # HIL_SENSOR fields_updated bits NOT set this step (a sensor fault's IMU / mag dropout)
 
 
 class Simulator:
@@ -86,6 +88,7 @@ class Simulator:
         self.k = 0
         self.last_dist = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self.bad_commands = 0  # actuator commands that were NaN or outside [0, 1]
+        self.sensor_faults = sensor_faults.SensorFaults.from_config(cfg)  # None without faults.sensors events
 
     @property
     def t_s(self) -> float:
@@ -98,8 +101,9 @@ class Simulator:
         baro = self.baro.sample(plant) if k % self.baro_every == 0 else None
         imu = self.imu.sample(plant)
         flow = self.flow.sample(plant) if k % self.flow_every == 0 else None
-        return SensorSample(k * self.step_us, imu, self.mag.sample(plant), baro, sonar,
-                            k % self.truth_every == 0, flow)
+        s = SensorSample(k * self.step_us, imu, self.mag.sample(plant), baro, sonar, k % self.truth_every == 0,
+                         flow)
+        return s if self.sensor_faults is None else self.sensor_faults.apply(k, s)
 
     def encode(self, mav, s: SensorSample) -> bytes:
         """One HIL datagram: DISTANCE_SENSOR, HIL_STATE_QUATERNION and OPTICAL_FLOW when due, then HIL_SENSOR."""
@@ -119,7 +123,7 @@ class Simulator:
             out.append(pack(mav, mav.optical_flow_encode(t_us, 0, 0, 0, vx, vy, quality, dist)))
         ax, ay, az, gx, gy, gz = s.imu
         mx, my, mz = s.mag
-        fields = ACC_GYRO_BITS | MAG_BITS
+        fields = (ACC_GYRO_BITS | MAG_BITS) & ~s.missing
         p_hpa = alt = temp = 0.0
         if s.baro is not None:
             p_pa, temp, alt = s.baro
@@ -174,8 +178,15 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
     ports = cfgmod.instance_ports(cfg)
     link = SimLink((cfg["links"]["host"], ports["hil_port"]), ports["sysid"], sim.step_us,
                    run_cfg["hil_timeout_ms"] / 1000.0,
-                   spin_s=run_cfg["hil_spin_us"] * 1e-6 if run_cfg["mode"] == "lockstep" else 0.0)
+                   spin_s=run_cfg["hil_spin_us"] * 1e-6 if run_cfg["mode"] == "lockstep" else 0.0,
+                   faults=hil_faults_from_config(cfg))
     lockstep = run_cfg["mode"] == "lockstep"
+    # real-time actuator-loss failsafe: steps without a fresh HIL_ACTUATOR_CONTROLS before the motors stop
+    # (lockstep waits for the answers instead, so simulated time cannot run on without them)
+    loss_steps = max(1, int(round(float(run_cfg["actuator_timeout_s"]) * sim.rate_hz)))
+    last_answer_k = -1  # the step of the last fresh answer (-1: none yet; until then the motors are off)
+    motors_stopped = False
+    actuator_stops = actuator_stopped_steps = 0
     delay = int(run_cfg["actuator_delay_steps"])
     if duration_s is None:
         duration_s = run_cfg["duration_s"] or cfg["scenario"]["duration_s"]
@@ -197,6 +208,8 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
         k = 0
         while n_steps < 0 or k < n_steps:
             if clock is not None:
+                if link.faulty:
+                    link.send_due_until(clock.t0 + k * clock.period_s)
                 clock.wait_for(k)
             link.send_step(k, sim.encode(mav, sim.sample()))
             j = k - delay
@@ -206,8 +219,22 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
                 controls = link.wait_answer(j)
                 armed = link.armed
             else:
+                answers = link.stats.answers
                 controls = link.poll(j)
                 armed = link.armed
+                if link.stats.answers != answers:
+                    last_answer_k = k
+                    if motors_stopped:
+                        motors_stopped = False
+                        print(f"actuator loss: answers back at t={sim.t_s:.3f}", file=sys.stderr, flush=True)
+                elif last_answer_k >= 0 and k - last_answer_k >= loss_steps:
+                    controls = (0.0, 0.0, 0.0, 0.0)  # the motor lag spins them down
+                    actuator_stopped_steps += 1
+                    if not motors_stopped:
+                        motors_stopped = True
+                        actuator_stops += 1
+                        print(f"actuator loss: motors stopped at t={sim.t_s:.3f} (no HIL_ACTUATOR_CONTROLS "
+                              f"since t={last_answer_k * sim.dt_s:.3f})", file=sys.stderr, flush=True)
             if truth_pub is not None and k % sim.truth_every == 0:
                 truth_pub.publish(k * sim.step_us, sim.plant.state, sim.plant.on_ground)
             w_cmd = sim.step(controls, armed)
@@ -216,6 +243,10 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
             k += 1
             if progress and k % progress_every == 0:
                 print(f"progress {sim.t_s:.3f}", flush=True)
+        if lockstep and delay and k > 0:
+            # the answer to the last step is not integrated, but waiting for it (resending if it was lost)
+            # makes sure the controller ran every step: its log ends where the truth log does, faults or not
+            link.wait_answer(k - 1)
         return 0
     except KeyboardInterrupt:
         return 130
@@ -226,7 +257,10 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
             truth_pub.close()
         wall = time.perf_counter() - wall0
         stats = {"sim_time_s": sim.t_s, "wall_s": wall, **link.stats.as_dict(), **link.rx.as_dict(),
-                 "bad_commands": sim.bad_commands}
+                 "bad_commands": sim.bad_commands, **link.fault_stats()}
+        if not lockstep:
+            stats["actuator_stops"] = actuator_stops
+            stats["actuator_stopped_steps"] = actuator_stopped_steps
         if clock is not None:
             stats["late_steps"] = clock.late_steps
         print("stats " + " ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"

@@ -16,7 +16,9 @@ Measurements (sequential scalar updates, P stored as the 10 floats of its upper 
   bias and p0 mismatch, in metres) is initialised at the first baro sample as z - h, with the covariance that
   goes with it (P_bb = P_hh + R, P_bx = -P_hx).
 Each is gated: the normalised innovation squared y^2 / S above gate_sigma^2 (chi-square, 1 dof) is rejected
-and counted. Lock-out guard: after `sonar_reset_after` consecutive sonar rejections the altitude is
+and counted. Lock-out guard: after `sonar_reset_after` consecutive sonar rejections that agree with each other
+(each within sonar_reset_step_m of the previous one: a burst of outliers does not, a true altitude the state
+lost track of does; a disagreeing one restarts the count) the altitude is
 re-anchored on the sonar (h = z, its cross-covariances dropped, the baro offset re-initialised at the next
 baro sample); after `baro_reset_after` consecutive baro rejections the baro offset is re-initialised.
 Both are counted.
@@ -54,6 +56,7 @@ class AltitudeConfig:
     initial_velocity_std_m_s: float = 0.1
     initial_accel_bias_std_m_s2: float = 0.1
     sonar_reset_after: int = 10  # consecutive gated sonar samples before re-anchoring (0.2 s at 50 Hz)
+    sonar_reset_step_m: float = 0.1  # ... each within this of the previous (2 m/s at 50 Hz + noise)
     baro_reset_after: int = 25  # consecutive gated baro samples before re-initialising the offset
     sonar_min_cos_tilt: float = 0.3  # no sonar fusion beyond ~72 deg of tilt
     pressure_min_pa: float = 1.0e4  # outside [min, max]: an absurd sample
@@ -82,6 +85,7 @@ class AltitudeFilter:
     __slots__ = (
         "cfg", "p0", "dt", "initialized", "h", "v", "ba", "bb", "P", "_nt", "_qa", "_qab", "_qbb",
         "_rs", "_rb", "_g2", "_bb_ready", "_sonar_streak", "_baro_streak", "last_sonar_nis", "last_baro_nis",
+        "_streak_z",
         "sonar_used", "sonar_rejected", "sonar_invalid", "sonar_resets",
         "baro_used", "baro_rejected", "baro_invalid", "baro_resets",
     )
@@ -105,6 +109,7 @@ class AltitudeFilter:
         self._nt = 0
         self._bb_ready = False
         self._sonar_streak = self._baro_streak = 0
+        self._streak_z = 0.0
         self.last_sonar_nis = self.last_baro_nis = 0.0
         self.sonar_used = self.sonar_rejected = self.sonar_invalid = self.sonar_resets = 0
         self.baro_used = self.baro_rejected = self.baro_invalid = self.baro_resets = 0
@@ -211,6 +216,9 @@ class AltitudeFilter:
             self._sonar_streak = 0
             return True
         self.sonar_rejected += 1
+        if self._sonar_streak and not (-c.sonar_reset_step_m <= z - self._streak_z <= c.sonar_reset_step_m):
+            self._sonar_streak = 0  # rejected samples that disagree with each other: outliers, not a lost state
+        self._streak_z = z
         self._sonar_streak += 1
         if self._sonar_streak >= c.sonar_reset_after:  # lock-out: the state, not the sonar, is wrong
             self._sonar_streak = 0
