@@ -390,10 +390,12 @@ def test_signed_link_needs_the_key(stack, tmp_path):
         procs.start("controller", "-m", "asmc_link.controller", *common)
         procs.start("sitl", "-m", "sitl", *common, "--duration", "inf")
         unsigned = procs.start("bridge", "-m", "asmc_link.bridge", *common, "--set", "links.signing_key_file=''",
+                               "--set", "links.signing_key_env=''",
                                "--set", f"zenoh.connect=['{endpoint}']", "--set", "zenoh.command_timeout_s=0.2")
         wait_vehicle(gs, "signed", procs)  # the vehicle's signed telemetry reads fine without the key
-        with pytest.raises(CommandTimeout):
-            gs.command("signed", "arm")
+        with pytest.raises(CommandTimeout, match="no COMMAND_ACK .* this bridge has no signing key"):
+            gs.command("signed", "arm")  # the vehicle answered nothing; the error says why
+        assert gs.latest("signed", "status")["link"]["signing"] == {"enabled": False}
         unsigned.send_signal(signal.SIGTERM)
         assert unsigned.wait(timeout=5) == 0
         del procs.procs["bridge"]
