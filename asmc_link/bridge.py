@@ -3,7 +3,9 @@
 Per vehicle (instance i, name ``mambo<i+1>`` unless configured) the bridge
 
 - listens on UDP ``links.host:links.api_port + i`` for the vehicle's MAVLink stream. The vehicle's address is
-  learned from its frames: where they come from is where commands go (and it follows a restarted vehicle);
+  learned from its frames: where they come from is where commands go (and it follows a restarted vehicle once
+  its old address was quiet for ADDR_HOLD_S; meanwhile the vehicle's ids from a second address are dropped and
+  counted, ``link.spoofed_frames``, as are other systems' frames, ``link.foreign_frames``);
 - publishes JSON state ``asmc/<v>/state/<topic>`` (rate-limited per ``zenoh.state_rates_hz``), events
   ``asmc/<v>/event`` (STATUSTEXT, every COMMAND_ACK, flight-state / armed / link changes) and every raw frame
   on ``asmc/<v>/mav_raw/out`` (octet-stream, attachment = 8-byte big-endian wall microseconds: a tlog record
@@ -23,6 +25,13 @@ command arrives; IN_PROGRESS extends the wait. The reply is JSON ``{"ok", "resul
 the command was sent. No ACK, an unknown command name or a bad payload is a ``reply_err`` with JSON
 ``{"error": "timeout" | "unknown_command" | "bad_request" | "no_link", "message": ...}``.
 
+Signing (asmc_link/signing.py, the controller's rules): with a key (``links.signing_key_file``, else the
+environment variable named by ``links.signing_key_env``) every frame to the vehicle is signed, and a frame from
+it is taken only with a good signature, newer than the last of its stream (or a message of
+``links.signing_unsigned``); the rest is dropped (``bad_frames``) and counted by cause in the status topic's
+``link.signing`` and the ``stats`` line (``signing_*``). A bridge without the key still reads a signed
+vehicle, but the vehicle ignores its commands: they time out.
+
 One bridge for one vehicle, or for many (``--vehicles N`` = instances base..base+N-1, or ``--instances
 0,2,5``). Recommended: one bridge per vehicle (the default, what ``asmc-gcs sim`` starts beside each
 simulator/controller pair), like one mavsdk_server per vehicle: a vehicle's bridge lives and dies with it, its
@@ -41,7 +50,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import hashlib
 import math
 import queue
 import signal
@@ -51,7 +59,6 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -59,11 +66,13 @@ import zenoh
 from asmc_link import bus
 from asmc_link import config as cfgmod
 from asmc_link.cli_common import add_config_args, config_from_args
-from asmc_link.mavio import RxStats, mavlink, new_mav, parse_datagram, udp_socket
+from asmc_link.mavio import RxStats, kernel_drops, mavlink, new_mav, parse_datagram, udp_socket
+from asmc_link.signing import Signing, key_from_config
 
 GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 N_WORKERS = 4
 RCVBUF_BYTES = 4 << 20
+ADDR_HOLD_S = 1.0  # a vehicle component's address is kept while it sent within this long (see _on_frame)
 
 # Mirrors asmc_link.autopilot.FlightState (HEARTBEAT custom_mode of a MAV_AUTOPILOT_GENERIC asmc vehicle).
 FLIGHT_STATES = {0: "disarmed", 1: "armed", 2: "takeoff", 3: "flying", 4: "mission", 5: "landing", 6: "failsafe"}
@@ -131,18 +140,6 @@ def command_id(command: Any) -> int:
     raise ValueError(f"unknown MAV_CMD {command!r}")
 
 
-def load_signing_key(path: str) -> bytes:
-    """The MAVLink 2 secret key of ``links.signing_key_file``, read as the controller reads it: 64 hex
-    digits, or else a passphrase whose SHA-256 is the key (the MAVProxy ``signing setup`` convention)."""
-    text = Path(path).read_bytes().strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text.decode("ascii"))
-        except (ValueError, UnicodeDecodeError):
-            pass
-    return hashlib.sha256(text).digest()
-
-
 def param_type_name(t: int | None) -> str | None:
     return enum_name("MAV_PARAM_TYPE", t)
 
@@ -160,7 +157,11 @@ def _param_value(value: float, ptype: int) -> float | int:
 class BadRequest(Exception):
     """A query the bridge cannot serve as asked: reply_err with its kind and message."""
 
+    MAX_MESSAGE = 300  # a huge payload's field names are not echoed back whole
+
     def __init__(self, kind: str, message: str, **extra: Any):
+        if len(message) > self.MAX_MESSAGE:
+            message = message[:self.MAX_MESSAGE - 3] + "..."
         super().__init__(message)
         self.kind = kind
         self.extra = extra
@@ -241,12 +242,11 @@ class VehicleBridge:
         self.sock.settimeout(0.2)
         self.rx_mav = new_mav(0, 0)
         self.tx_mav = new_mav(int(zc["gcs_sysid"]), GCS_COMPID)
-        key_file = links.get("signing_key_file") or ""
-        if key_file:
-            self.tx_mav.signing.secret_key = load_signing_key(key_file)
-            self.tx_mav.signing.sign_outgoing = True
-            self.tx_mav.signing.link_id = 0
-            self.tx_mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+        # MAVLink 2 signing (asmc_link/signing.py), as the controller does it: sign what we send, and accept
+        # from the vehicle only frames signed with the key (or of links.signing_unsigned)
+        key = key_from_config(cfg)
+        self.tx_signing = Signing.from_config(self.tx_mav, cfg, key=key) if key else None
+        self.rx_signing = Signing.from_config(self.rx_mav, cfg, sign_outgoing=False, key=key) if key else None
         self.tx_lock = threading.Lock()
         self.rx = RxStats()
 
@@ -262,6 +262,8 @@ class VehicleBridge:
         self.ext_state: dict[str, Any] = {}
         self.version: dict[str, Any] = {}
         self._last_seq: dict[tuple[int, int], int] = {}
+        self._comp_addr: dict[tuple[int, int], tuple[tuple[str, int], float]] = {}  # -> (address, last frame)
+        self.spoofed_frames = 0  # the vehicle's ids from a second address (also counted in foreign_frames)
         self.seq_lost = 0
         self.seq_dup = 0
         self.msg_counts: collections.Counter = collections.Counter()
@@ -278,6 +280,7 @@ class VehicleBridge:
         self.commands = 0
         self.command_resends = 0
         self.queries = 0
+        self.query_errors: collections.Counter[str] = collections.Counter()  # error replies by kind
         self._att: dict[str, Any] = {}
         self._q: list[float] | None = None
         self._pos: dict[str, Any] = {}
@@ -326,6 +329,8 @@ class VehicleBridge:
         if addr is None:
             return False
         with self.tx_lock:
+            if self.tx_signing is not None:
+                self.tx_signing.refresh()  # the signing timestamp follows the wall clock
             buf = msg.pack(self.tx_mav)
             self.tx_mav.seq = (self.tx_mav.seq + 1) % 256  # pack() alone does not count (send() would)
             try:
@@ -333,6 +338,13 @@ class VehicleBridge:
             except OSError:
                 return False
         return True
+
+    def signing_hint(self) -> str:
+        """Why a signing vehicle may be ignoring us, for timeout messages ("" when that is not it)."""
+        if self.rx_signing is None and self.rx_mav.signing.sig_count > 0:
+            return ("; the vehicle signs its frames and this bridge has no signing key, so it ignores our "
+                    "commands (links.signing_key_file or links.signing_key_env)")
+        return ""
 
     def send_heartbeat(self) -> None:
         self.send(self.tx_mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
@@ -369,19 +381,27 @@ class VehicleBridge:
 
     def _on_frame(self, m, addr, wall: float) -> None:
         src, comp = m.get_srcSystem(), m.get_srcComponent()
-        att = bus.wall_us_attachment(wall)
-        self.pub_raw.put(m.get_msgbuf(), attachment=att)
-        self.raw_frames += 1
         mtype = m.get_type()
         if self.sysid is None:
             if mtype == "HEARTBEAT" and m.type == mavlink.MAV_TYPE_GCS:
                 self.rx.foreign_frames += 1
                 return
             self.sysid, self.compid = src, comp
-        if src != self.sysid:
+        if src != self.sysid:  # another system's frames are neither state nor the vehicle's raw stream
             self.rx.foreign_frames += 1
             return
-        if self.addr != addr:
+        # each component of the vehicle talks from one address: the same ids from another address while that
+        # one is live (a spoofer, a stale twin) are dropped; a restarted vehicle is followed once it went quiet
+        now = time.monotonic()
+        known = self._comp_addr.get((src, comp))
+        if known is not None and known[0] != addr and now - known[1] < ADDR_HOLD_S:
+            self.rx.foreign_frames += 1
+            self.spoofed_frames += 1
+            return
+        self._comp_addr[(src, comp)] = (addr, now)
+        self.pub_raw.put(m.get_msgbuf(), attachment=bus.wall_us_attachment(wall))
+        self.raw_frames += 1
+        if self.addr != addr and comp == self.compid:
             first = self.addr is None
             self.addr = addr
             self.event("link", state="address", address=f"{addr[0]}:{addr[1]}", first=first)
@@ -478,6 +498,9 @@ class VehicleBridge:
             "battery_remaining_pct": m.battery_remaining if m.battery_remaining >= 0 else None,
             "vehicle_drop_rate_comm_pct": m.drop_rate_comm / 100.0,
             "vehicle_errors_comm": m.errors_comm,
+            # errors_count1..4 (an asmc controller: HIL frames dropped, HIL steps lost, GCS bad frames, GCS
+            # frames for other systems; see asmc_link/gcs_link.py)
+            "vehicle_errors_count": [m.errors_count1, m.errors_count2, m.errors_count3, m.errors_count4],
         }
 
     def _on_extended_sys_state(self, m, wall: float) -> None:
@@ -662,8 +685,12 @@ class VehicleBridge:
                 "udp": f"{self.host}:{self.port}",
                 "vehicle_addr": f"{self.addr[0]}:{self.addr[1]}" if self.addr else None,
                 **self.rx.as_dict(),
+                "spoofed_frames": self.spoofed_frames,
+                "kernel_drops": kernel_drops(self.sock),  # datagrams lost to a full receive buffer
                 "seq_lost": self.seq_lost,
                 "seq_duplicates": self.seq_dup,
+                "signing": {"enabled": True, **self.rx_signing.stats.as_dict()} if self.rx_signing is not None
+                else {"enabled": False},
                 "frame_rate_hz": self.frame_rate_hz,
                 "msg_rates_hz": self.msg_rates_hz,
             },
@@ -675,6 +702,7 @@ class VehicleBridge:
                 "commands": self.commands,
                 "command_resends": self.command_resends,
                 "queries": self.queries,
+                "query_errors": dict(self.query_errors),
             },
         }
 
@@ -763,7 +791,7 @@ class VehicleBridge:
                 if ack is None or ack.result == IN_PROGRESS:
                     what = "no COMMAND_ACK" if ack is None else "no final COMMAND_ACK after IN_PROGRESS"
                     raise BadRequest("timeout", f"{what} for {command_name(command)} from {self.name} after "
-                                     f"{attempts} attempts in {time.monotonic() - t0:.1f} s",
+                                     f"{attempts} attempts in {time.monotonic() - t0:.1f} s{self.signing_hint()}",
                                      command=command, command_name=command_name(command), attempts=attempts,
                                      reason=self._reason_since(mark))
                 if ack.result != ACCEPTED and self._reason_since(mark) is None:
@@ -912,12 +940,13 @@ class VehicleBridge:
         if echo is None:
             raise BadRequest("timeout", f"no PARAM_VALUE echo for {name!r} from {self.name} after "
                              f"{self.cmd_retries + 1} PARAM_SET", reason=self._reason_since(mark))
-        if self._reason_since(mark) is None and abs(echo.param_value - _f32(value)) > 1e-6 * max(1.0, abs(value)):
+        # (written so that a NaN request, which compares false with everything, counts as not accepted)
+        accepted = abs(echo.param_value - _f32(value)) <= 1e-6 * max(1.0, abs(value))
+        if not accepted and self._reason_since(mark) is None:  # the STATUSTEXT saying why follows the echo
             end = time.monotonic() + 0.2
             while time.monotonic() < end and self._reason_since(mark) is None:
                 time.sleep(0.01)
         entry = self._param_entry(echo)
-        accepted = abs(echo.param_value - _f32(value)) <= 1e-6 * max(1.0, abs(value))
         return {**entry, "requested": value, "accepted": accepted, "reason": self._reason_since(mark)}
 
     def param_list(self) -> tuple[list[dict], list[int]]:
@@ -1030,6 +1059,8 @@ class VehicleBridge:
         d = {"vehicle": self.name, **self.rx.as_dict(), "seq_lost": self.seq_lost, "raw_frames": self.raw_frames,
              "commands": self.commands, "command_resends": self.command_resends, "queries": self.queries,
              **{f"pub_{k}": v for k, v in sorted(self.published.items())}}
+        if self.rx_signing is not None:
+            d.update(self.rx_signing.stats.as_dict("signing_"))
         return "stats " + " ".join(f"{k}={v}" for k, v in d.items())
 
 
@@ -1150,7 +1181,7 @@ def is_wild(chunks: list[str]) -> bool:
 def decode_args(query: zenoh.Query) -> dict:
     try:
         args = bus.decode(query.payload)
-    except ValueError as e:
+    except (ValueError, RecursionError) as e:  # RecursionError: nested too deep
         raise BadRequest("bad_request", f"payload is not JSON: {e}") from None
     if args is None:
         return {}
@@ -1200,9 +1231,11 @@ class Bridge:
                 elif kind == "param":
                     v.serve_param(query)
             except BadRequest as e:
+                v.query_errors[e.kind] += 1
                 if query is not None:
                     bus.reply_error(query, e.kind, str(e), vehicle=v.name, **e.extra)
             except Exception as e:
+                v.query_errors["internal"] += 1
                 if query is not None:
                     bus.reply_error(query, "internal", f"{type(e).__name__}: {e}", vehicle=v.name)
                 print(f"asmc-bridge {v.name}: {kind}: {e!r}", file=sys.stderr, flush=True)
@@ -1256,6 +1289,7 @@ class Bridge:
 
 
 def validate(cfg: dict) -> None:
+    key_from_config(cfg)  # a missing, unreadable or bad signing key is a config error (exit 2)
     zc = cfg["zenoh"]
     for topic, hz in zc["state_rates_hz"].items():
         if hz < 0:

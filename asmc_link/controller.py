@@ -4,6 +4,10 @@ One loop, driven by the simulator's sensor steps: HIL_SENSOR in -> Autopilot.tic
 out -> onboard log row -> GCS link (telemetry by vehicle time, incoming commands). When no sensor step arrives
 for a while the GCS link is still serviced, on the wall clock, so ground stations keep seeing the vehicle.
 SIGTERM and SIGINT end the loop cleanly: the logs are closed and the sockets freed.
+
+Each iteration (control law, answer, log row, GCS link) is timed (`TickStats`): the exit `stats` line carries
+tick_mean_us, tick_p99_us, tick_max_us and tick_over (iterations longer than the control period), and
+SYS_STATUS.load the longest iteration of the last second over the period.
 """
 
 from __future__ import annotations
@@ -21,6 +25,53 @@ from asmc_link.gcs_link import GcsLink
 from asmc_link.hil_link import HilLink
 
 IDLE_POLL_S = 0.05
+
+
+class TickStats:
+    """Wall time of the control loop's iterations: mean, max, over-period count and a p99 from a histogram of
+    10 us bins (cheap enough for every tick: a few additions)."""
+
+    BIN_S = 10e-6
+    BINS = 1000  # up to 10 ms; longer ones land in the last bin
+
+    def __init__(self, period_s: float):
+        self.period_s = period_s
+        self.n = 0
+        self.total_s = 0.0
+        self.max_s = 0.0
+        self.over = 0
+        self.window_max_s = 0.0
+        self.hist = [0] * self.BINS
+
+    def add(self, dt: float) -> None:
+        self.n += 1
+        self.total_s += dt
+        if dt > self.window_max_s:
+            self.window_max_s = dt
+            if dt > self.max_s:
+                self.max_s = dt
+        if dt > self.period_s:
+            self.over += 1
+        self.hist[min(self.BINS - 1, int(dt / self.BIN_S))] += 1
+
+    def take_window_max(self) -> float:
+        """The longest iteration since the last call (SYS_STATUS.load)."""
+        m, self.window_max_s = self.window_max_s, 0.0
+        return m
+
+    def p99_s(self) -> float:
+        want, acc = 0.99 * self.n, 0
+        for i, c in enumerate(self.hist):
+            acc += c
+            if acc >= want:
+                return (i + 1) * self.BIN_S
+        return 0.0
+
+    def as_dict(self) -> dict[str, float | int]:
+        us = 1e6
+        return {"tick_mean_us": round(self.total_s / self.n * us, 1) if self.n else 0.0,
+                "tick_p99_us": round(self.p99_s() * us, 1), "tick_max_us": round(self.max_s * us, 1),
+                "tick_over": self.over}
 
 
 class _Stop(Exception):
@@ -41,6 +92,8 @@ def run(cfg: dict, log_path: str | None) -> int:
                   spin_s=run_cfg["hil_spin_us"] * 1e-6 if lockstep else 0.0)
     hil.expect_step_us(int(round(1e6 / run_cfg["control_rate_hz"])))
     gcs = GcsLink(cfg, ap, hil)
+    ticks = TickStats(1.0 / run_cfg["control_rate_hz"])
+    gcs.tick_stats = ticks
     flush_rows = max(1, int(run_cfg["log_flush_ms"] / 1000.0 * run_cfg["control_rate_hz"]))
     log = BinLogWriter(log_path, LOG_COLUMNS, flush_rows) if log_path else None
     signal.signal(signal.SIGTERM, _raise_stop)
@@ -49,17 +102,28 @@ def run(cfg: dict, log_path: str | None) -> int:
           f"GCS udp:{host}:{ports['gcs_port']} API udp:{host}:{ports['api_port']}", file=sys.stderr, flush=True)
     receive, tick, answer, on_tick = hil.receive, ap.tick, hil.answer, gcs.on_tick
     write = log.write_row if log is not None else None
+    clock, add_tick = time.perf_counter, ticks.add
+    silent_since: float | None = None  # wall time since which no sensor step came (real time)
+    speed = float(run_cfg["speed"])
     try:
         while True:
             step = receive(IDLE_POLL_S)
             if step is None:
-                gcs.idle(time.monotonic())
+                now = time.monotonic()
+                if not lockstep:  # no HIL_SENSOR at all: the sensor-loss failsafe on the wall clock
+                    if silent_since is None:
+                        silent_since = now - IDLE_POLL_S  # receive waited that long for nothing
+                    ap.sensors_silent(now - silent_since, speed)
+                gcs.idle(now)
                 continue
+            silent_since = None
+            t0 = clock()
             motors = tick(step)
             answer(step.time_usec, motors, ap.armed)
             if write is not None:
                 write(ap.log_row())
             on_tick(step)
+            add_tick(clock() - t0)
     except _Stop:
         return 0
     finally:
@@ -69,8 +133,13 @@ def run(cfg: dict, log_path: str | None) -> int:
             log.close()
         gcs.close()
         hil.close()
-        print("stats " + " ".join(f"{k}={v}" for k, v in {**hil.stats.as_dict(), **hil.rx.as_dict()}.items()),
-              file=sys.stderr, flush=True)
+        gcs_counts = {"gcs_datagrams": gcs.rx.datagrams, "gcs_bad_frames": gcs.rx.bad_frames,
+                      "gcs_foreign_frames": gcs.rx.foreign_frames, "gcs_poll_deferred": gcs.poll_deferred}
+        if gcs.signing is not None:  # what MAVLink signing let in and kept out, by cause
+            gcs_counts.update(gcs.signing.stats.as_dict("signing_"))
+        counts = {**hil.stats.as_dict(), **hil.rx.as_dict(), **gcs_counts, **ticks.as_dict(),
+                  **ap.estimator.counters, **ap.health.counts, "coasted_steps": ap.coasted_steps}
+        print("stats " + " ".join(f"{k}={v}" for k, v in counts.items()), file=sys.stderr, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -79,7 +148,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log", help="write the onboard log (control rate) to this binary log")
     args = ap.parse_args(argv)
     cfg = config_from_args(args)
-    return run(cfg, args.log)
+    try:
+        return run(cfg, args.log)
+    except cfgmod.ConfigError as e:  # a bad signing key, read when the GCS link starts
+        cfgmod.config_error_exit(e)
+        return 2
 
 
 if __name__ == "__main__":

@@ -13,9 +13,17 @@ Telemetry (default rates, vehicle time; each changeable with MAV_CMD_SET_MESSAGE
     s, auxiliary state delta1, saturation excess Delta u). HOME_POSITION and AUTOPILOT_VERSION on request
     (HOME_POSITION also after arming). A flight-state change sends HEARTBEAT and EXTENDED_SYS_STATE at once.
     STATUSTEXT for every autopilot event and every denial.
-SYS_STATUS errors: errors_comm = bad frames on both links; errors_count1 HIL bad frames, errors_count2 HIL steps
-    lost or out of order, errors_count3 GCS bad frames, errors_count4 GCS frames for other systems;
-    drop_rate_comm = dropped / received over the last SYS_STATUS period, in 1/100 %.
+SYS_STATUS errors: errors_comm = frames dropped on both links (bad, foreign, from a stranger, by the kernel);
+    errors_count1 HIL frames dropped (bad, from another system id, datagrams from an address other than the
+    simulator's, datagrams the kernel dropped with the receive buffer full), errors_count2 HIL steps lost or
+    out of order, errors_count3 GCS frames dropped (bad, signing rejections included; kernel, buffer full),
+    errors_count4 GCS frames for other systems; drop_rate_comm = dropped / received over the last SYS_STATUS
+    period, in 1/100 %; load = the longest control-loop iteration since the last SYS_STATUS over the control
+    period, in 1/10 % (MAVLink's "maximum usage of the mainloop time"; the controller sets `tick_stats`).
+Input is bounded per control tick: the socket is read every 4th tick (every tick while a backlog is left), at
+    most POLL_MAX_DATAGRAMS datagrams and POLL_BUDGET_S of wall time per read, so a flood of setpoints or
+    parameter requests delays its own answers (kept in the socket buffer; `poll_deferred` counts the reads cut
+    short) instead of the control loop. Only a sender of a valid frame becomes a peer that gets telemetry.
 Commands (COMMAND_LONG, and COMMAND_INT), each answered by COMMAND_ACK with the true result; a denial also gets
     a STATUSTEXT with the reason and changes nothing: 400 arm/disarm (force 21196), 22 takeoff (param7 m; NaN:
     controller.limits.takeoff_altitude_m), 21 land, 300 mission start, 176 set mode (base mode with
@@ -27,32 +35,39 @@ Setpoints: SET_ATTITUDE_TARGET (quaternion -> roll, pitch, yaw; rates and thrust
     SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED; z -> altitude, yaw; x, y, velocities, accelerations
     are not controlled and ignored), honouring the type_mask ignore bits. Checked against the geofence
     [GF_ALT_MIN, GF_ALT_MAX] and LIM_TILT_MAX; a rejected one changes nothing and gets a STATUSTEXT (WARNING,
-    the same reason at most once a second); an accepted one is echoed at once as POSITION_TARGET_LOCAL_NED and
-    ATTITUDE_TARGET (both also streamable with MAV_CMD_SET_MESSAGE_INTERVAL: the reference being flown).
+    the same reason at most once a second); an accepted one is echoed at once (once per socket read: the last
+    one accepted in it) as POSITION_TARGET_LOCAL_NED and ATTITUDE_TARGET (both also streamable with
+    MAV_CMD_SET_MESSAGE_INTERVAL: the reference being flown).
 Parameters: see asmc_link/params.py. PARAM_REQUEST_LIST streams all, paced; PARAM_SET validates and echoes.
 Failsafe: GCS heartbeats (HEARTBEAT with MAV_TYPE_GCS, any sysid) are tracked on vehicle time. Once one was
     seen (or, with controller.failsafe.require_gcs_heartbeat false, from arming), losing them for
     FS_GCS_TIMEOUT seconds of vehicle time, and for at least 2 s of wall time (a 1 Hz GCS heartbeat missed
     twice, so a fast lockstep cannot trip it between two heartbeats of a live GCS), while taking off, flying or
     flying the mission, does FS_GCS_ACTION (land: FAILSAFE state, CRITICAL, disarm on touchdown).
-Signing: with links.signing_key_file (64 hex digits, or a passphrase hashed with SHA-256 like MAVProxy's
-    `signing setup`), every frame out is signed and unsigned or badly signed frames in are dropped and counted.
+Signing (asmc_link/signing.py): with a key (links.signing_key_file, else the environment variable named by
+    links.signing_key_env: 64 hex digits, or a passphrase hashed with SHA-256 like MAVProxy's `signing setup`),
+    every frame out is signed (timestamp from the wall clock) and every frame in must be signed with the key,
+    newer than the last of its stream (link id, sysid, compid), except the messages of links.signing_unsigned
+    (default RADIO_STATUS; never a command, setpoint or PARAM_SET). Rejected frames are dropped and counted in
+    SYS_STATUS errors_count3 (GCS bad frames) and by cause (unsigned, bad signature, replay, too old) in the
+    controller's stats line (signing_*).
 Also served so standard tools finish their connection sequence: PING, TIMESYNC, an empty mission list
     (MISSION_COUNT 0), MAVLink FTP answered by NAK (parameters then come by PARAM_REQUEST_LIST).
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
+import socket
 import struct
 import time
 from collections import deque
 
 from asmc_link import config as cfgmod
 from asmc_link.autopilot import FlightState
-from asmc_link.mavio import RxStats, mavlink, new_mav, pack, parse_datagram, udp_socket
+from asmc_link.mavio import RxStats, kernel_drops, mavlink, new_mav, pack, parse_datagram, udp_socket
 from asmc_link.params import AutopilotSettings, ParamTable
+from asmc_link.signing import Signing
 
 CHANNEL_TAGS = ("Z", "PHI", "THE", "PSI")
 M = mavlink
@@ -94,6 +109,11 @@ PARAM_BURST = 4
 PARAM_GAP_S = 0.002
 SETPOINT_TEXT_GAP_S = 1.0
 MAX_PEERS = 4
+POLL_MAX_DATAGRAMS = 32  # per read in the control loop (with a backlog, every tick: 6400 datagrams/s at 200 Hz)
+POLL_BUDGET_S = 0.0015  # and at most this much wall time per read (the control period is 5 ms)
+IDLE_POLL_MAX_DATAGRAMS = 512  # without sensor steps there is no deadline to protect:
+IDLE_POLL_BUDGET_S = 0.02  # read more per call (idle runs every 50 ms)
+GCS_RCVBUF_BYTES = 1 << 20
 STATUSTEXT_LEN = 50
 EARTH_RADIUS_M = 6_378_137.0
 
@@ -163,18 +183,6 @@ def _version_word() -> int:
     return (parts[0] << 24) | (parts[1] << 16) | (parts[2] << 8) | M.FIRMWARE_VERSION_TYPE_DEV
 
 
-def load_signing_key(path: str) -> bytes:
-    """A 32-byte MAVLink 2 signing key from a file: 64 hex digits, or a passphrase (SHA-256, like MAVProxy)."""
-    with open(path, "rb") as f:
-        text = f.read().strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text.decode("ascii"))
-        except (ValueError, UnicodeDecodeError):
-            pass
-    return hashlib.sha256(text).digest()
-
-
 class GcsLink:
     def __init__(self, cfg: dict, autopilot, hil):
         ports = cfgmod.instance_ports(cfg)
@@ -184,17 +192,13 @@ class GcsLink:
         self.hil = hil
         self.sysid = ports["sysid"]
         self.mav = new_mav(self.sysid, GCS_COMPONENT)
-        self.signed = False
-        key_file = cfg["links"].get("signing_key_file", "")
-        if key_file:
-            s = self.mav.signing
-            s.secret_key = load_signing_key(key_file)
-            s.sign_outgoing = True
-            s.link_id = 0
-            s.timestamp = int((max(time.time(), 1420070400) - 1420070400) * 1e5)
-            s.allow_unsigned_callback = None
-            self.signed = True
+        self.signing = Signing.from_config(self.mav, cfg)  # None: no key; raises ConfigError for a bad one
+        self.signed = self.signing is not None
         self.sock = udp_socket(host, 0)
+        try:  # room for a burst while input is read at a bounded rate (see poll)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, GCS_RCVBUF_BYTES)
+        except OSError:
+            pass
         self.sock.setblocking(False)
         self.dests = [(host, ports["gcs_port"]), (host, ports["api_port"])]
         self.peers: list[tuple[str, int]] = []
@@ -254,6 +258,10 @@ class GcsLink:
         self._drop_prev = (0, 0)
         self.foreign_commands = 0
         self.duplicate_commands = 0
+        self.poll_deferred = 0  # reads that stopped at POLL_MAX_DATAGRAMS / POLL_BUDGET_S with input waiting
+        self._backlog = False
+        self._echo_target = None  # the last setpoint accepted in the current read, echoed at its end
+        self.tick_stats = None  # the control loop's timing (controller.TickStats), for SYS_STATUS load
         # sensors: last vehicle time each one delivered a sample
         self._seen_us = {"mag": -1, "baro": -1, "sonar": -1, "flow": -1}
         self._flow_seen = False
@@ -275,6 +283,8 @@ class GcsLink:
         ap, s = self.ap, self.settings
         ap.climb_rate_m_s = s.climb_rate_m_s
         ap.descent_rate_m_s = s.descent_rate_m_s
+        if hasattr(ap, "set_sensor_failsafe"):
+            ap.set_sensor_failsafe(s.sensor_timeout_s, s.sensor_action)
         self._timeout_us = int(s.gcs_timeout_s * 1e6)
 
     # ---- output --------------------------------------------------------------------------------------
@@ -291,6 +301,8 @@ class GcsLink:
                 pass
 
     def _pack(self, msg) -> bytes:
+        if self.signing is not None:
+            self.signing.refresh()  # the signing timestamp follows the wall clock
         return pack(self.mav, msg)  # (advances the sequence number, signs when set up)
 
     def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
@@ -346,15 +358,20 @@ class GcsLink:
                 health |= M.MAV_SYS_STATUS_PREARM_CHECK
         hrx, grx, hst = hil.rx, self.rx, hil.stats
         lost = hst.lost + hst.out_of_order
-        bad = hrx.bad_frames + grx.bad_frames
-        got = hrx.datagrams + grx.datagrams + lost
+        hk, gk = kernel_drops(hil.sock), kernel_drops(self.sock)  # receive buffer overflows (a file read, 1 Hz)
+        hil_drop = hrx.bad_frames + hrx.foreign_frames + getattr(hst, "strangers", 0) + hk
+        gcs_bad = grx.bad_frames + gk
+        bad = hil_drop + gcs_bad + grx.foreign_frames
+        got = hrx.datagrams + getattr(hst, "strangers", 0) + hk + grx.datagrams + gk + lost
         d_bad, d_got = bad + lost - self._drop_prev[0], got - self._drop_prev[1]
         self._drop_prev = (bad + lost, got)
         drop = min(10000, int(10000 * d_bad / d_got)) if d_got > 0 else 0
+        ts = self.tick_stats
+        load = min(1000, int(1000 * ts.take_window_max() / ts.period_s)) if ts is not None else 0
         c = 0xFFFF
         return [self._pack(self.mav.sys_status_encode(
-            present, enabled, health, 0, 0xFFFF, -1, -1, drop, min(bad, c), min(hrx.bad_frames, c),
-            min(lost, c), min(grx.bad_frames, c), min(grx.foreign_frames, c)))]
+            present, enabled, health, load, 0xFFFF, -1, -1, drop, min(bad, c), min(hil_drop, c),
+            min(lost, c), min(gcs_bad, c), min(grx.foreign_frames, c)))]
 
     def _attitude(self, t_us: int) -> list[bytes]:
         est = self.ap.est
@@ -496,7 +513,7 @@ class GcsLink:
         if t_us >= self._next_us:
             self._emit_due(t_us)
         self._n += 1
-        if self._n % self._poll_every == 0:
+        if self._n % self._poll_every == 0 or self._backlog:
             self.poll()
             if time.monotonic() - self._wall_hb >= 1.0:  # lockstep slower than real time: keep GCS links up
                 self._send(self._heartbeat(t_us)[0])
@@ -526,7 +543,7 @@ class GcsLink:
         if wall_s - self._wall_sys >= 1.0:
             self._wall_sys = wall_s
             self._send(self._sys_status(self._t_us)[0])
-        self.poll()
+        self.poll(IDLE_POLL_MAX_DATAGRAMS, IDLE_POLL_BUDGET_S)
 
     def _flush(self) -> None:
         """Flight-state change and autopilot events out now."""
@@ -548,7 +565,8 @@ class GcsLink:
             events = list(ap.events)
             ap.events.clear()
             for e in events:
-                sev = M.MAV_SEVERITY_CRITICAL if e.startswith("Failsafe") else M.MAV_SEVERITY_INFO
+                sev = (M.MAV_SEVERITY_CRITICAL if e.startswith("Failsafe") or "failsafe" in e else
+                       M.MAV_SEVERITY_WARNING if e.endswith((" lost", " invalid")) else M.MAV_SEVERITY_INFO)
                 self.statustext(e, sev)
 
     def _check_failsafe(self) -> None:
@@ -564,20 +582,30 @@ class GcsLink:
             self.statustext(f"GCS lost for {lost_s:.1f} s (failsafe action none)", M.MAV_SEVERITY_WARNING)
 
     # ---- input ---------------------------------------------------------------------------------------
-    def poll(self) -> None:
-        while True:
+    def poll(self, max_datagrams: int = POLL_MAX_DATAGRAMS, budget_s: float = POLL_BUDGET_S) -> None:
+        """Serve what ground stations sent, bounded (module docstring); the rest waits for the next read."""
+        end = time.perf_counter() + budget_s
+        self._backlog = False
+        for n in range(max_datagrams + 1):
+            if n == max_datagrams or (n and time.perf_counter() > end):
+                self.poll_deferred += 1  # (counted even if the socket happens to be empty now)
+                self._backlog = True
+                break
             try:
                 data, addr = self.sock.recvfrom(4096)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
                 break
-            if addr not in self.dests and addr not in self.peers:
+            msgs = parse_datagram(self.mav, data, self.rx)
+            if msgs and addr not in self.dests and addr not in self.peers:
                 self.peers.append(addr)
                 if len(self.peers) > MAX_PEERS:
                     self.peers.pop(0)
-            for m in parse_datagram(self.mav, data, self.rx):
+            for m in msgs:
                 self.handle(m, addr)
+        if self._echo_target is not None:
+            self._send_echo()
         if self._param_queue:
             self._stream_params()
         ap = self.ap
@@ -849,8 +877,12 @@ class GcsLink:
             return
         self.ap.set_setpoint(float(alt), float(roll), float(pitch), float(yaw))
         self._flush()
-        # the echo: the new target (MAVLink has no ACK for setpoints)
-        target = (float(alt), 0.0, float(roll), float(pitch), float(yaw))
+        # the echo (MAVLink has no ACK for setpoints): sent at the end of this read, once for the last target
+        # accepted in it, so a burst of setpoints costs one echo, not one each
+        self._echo_target = (float(alt), 0.0, float(roll), float(pitch), float(yaw))
+
+    def _send_echo(self) -> None:
+        target, self._echo_target = self._echo_target, None
         for b in self._position_target(self._t_us, target) + self._attitude_target(self._t_us, target):
             self._send(b)
 

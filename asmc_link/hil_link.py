@@ -8,8 +8,16 @@ HIL_ACTUATOR_CONTROLS carrying the same `time_usec`, motor speeds / w_max in con
 Lockstep bookkeeping is by `time_usec`: a step already answered (the simulator resent it because our answer was
 lost) gets the cached answer again without running the control law twice; a step from the future (one was
 lost on the way) is dropped, because the simulator will resend the missing one; a jump back by more than a
-second is a restarted simulator and resynchronises. In real time the newest step always wins and the skipped
-ones are counted as lost.
+second is a restarted simulator and resynchronises. A controller (re)started while a simulator runs takes the
+stream from whatever step arrives first, and in lockstep also runs a step older than any it has run (the
+simulator resends from the step it waits on, which need not be the first one the new controller saw). In real
+time the newest step always wins and the skipped ones are counted as lost.
+
+One simulator peer: the address of the first sensor step is the simulator's, and datagrams from any other
+address are dropped and counted (`strangers`) without being parsed into steps, so a stray or hostile sender
+can neither advance the controller with its own HIL_SENSOR nor steer the motor answers to itself. A simulator
+restarted on a new address is followed once the old peer has been silent for PEER_TIMEOUT_S (`peer_changes`).
+Frames from a system id other than the vehicle's are dropped too (RxStats.foreign_frames).
 """
 
 from __future__ import annotations
@@ -25,14 +33,18 @@ HIL_FLAG_LOCKSTEP = 1
 HIL_SENSOR_RESET_BIT = 1 << 31
 BARO_BIT = 1 << 9
 MAG_BITS = 0b111 << 6
+ACC_BITS = 0b111
+GYRO_BITS = 0b111 << 3
+_NAN3 = (float("nan"),) * 3  # an accelerometer / gyro whose fields_updated bits are clear: no sample
 SIM_COMPONENT_ID = mavlink.MAV_COMP_ID_IMU  # the simulator's frames come from this component
 RESYNC_BACKWARD_US = 1_000_000
+PEER_TIMEOUT_S = 1.0  # a silent simulator peer may be replaced by a new address after this (wall) time
 
 
 class SensorStep(NamedTuple):
     time_usec: int
-    gyro: tuple[float, float, float]  # rad/s FRD
-    accel: tuple[float, float, float]  # m/s^2 FRD specific force
+    gyro: tuple[float, float, float]  # rad/s FRD (NaN: its fields_updated bits were clear, no sample)
+    accel: tuple[float, float, float]  # m/s^2 FRD specific force (NaN likewise)
     mag: tuple[float, float, float] | None  # gauss FRD
     pressure_pa: float | None
     sonar: tuple[float, bool] | None  # (distance_m, valid)
@@ -49,6 +61,8 @@ class HilStats:
     out_of_order: int = 0  # future steps dropped in lockstep (a step was lost)
     lost: int = 0  # steps skipped in real time
     resyncs: int = 0  # simulator restarts followed
+    strangers: int = 0  # datagrams from an address other than the simulator peer, dropped
+    peer_changes: int = 0  # the peer replaced by a new address after PEER_TIMEOUT_S of silence
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -64,9 +78,12 @@ class HilLink:
         self.spin_s = spin_s
         self.rx = RxStats()
         self.stats = HilStats()
+        self.sysid = sysid
         self.peer: tuple[str, int] | None = None
+        self._peer_wall = 0.0  # wall time of the peer's last datagram
         self.step_us: int | None = None
         self._next_us: int | None = None  # next step we expect
+        self._first_us: int | None = None  # earliest step run: one before it is one we never saw (joined late)
         self._last_us: int | None = None
         self._answers: OrderedDict[int, bytes] = OrderedDict()
         self._sonar: tuple[float, bool] | None = None
@@ -117,8 +134,22 @@ class HilLink:
                 return step
 
     def _handle(self, data: bytes, addr) -> SensorStep | None:
+        peer = self.peer
+        if peer is not None:
+            now = time.monotonic()
+            if addr == peer:
+                self._peer_wall = now
+            elif now - self._peer_wall > PEER_TIMEOUT_S:
+                self.stats.peer_changes += 1
+                self.peer = None  # the first sensor step from the new address takes it
+            else:
+                self.stats.strangers += 1
+                return None
         step = None
         for m in parse_datagram(self.mav, data, self.rx):
+            if m.get_srcSystem() != self.sysid:
+                self.rx.foreign_frames += 1
+                continue
             t = m._type
             if t == "HIL_SENSOR":
                 step = self._sensor(m, addr)
@@ -139,6 +170,10 @@ class HilLink:
             if t_us < nxt - RESYNC_BACKWARD_US or (m.fields_updated & HIL_SENSOR_RESET_BIT):
                 self.stats.resyncs += 1
                 self._answers.clear()
+            elif self.lockstep and self._first_us is not None and t_us < self._first_us:
+                # a fresh controller joined a running lockstep stream and the first datagram it saw was not the
+                # step the simulator waits on (it resends from that one): run it, or both would wait forever
+                self.stats.resyncs += 1
             elif t_us in self._answers or t_us < nxt:
                 cached = self._answers.get(t_us)
                 if cached is not None:
@@ -154,14 +189,18 @@ class HilLink:
                 self.stats.lost += (t_us - nxt) // (self.step_us or 1)
         if self._last_us is not None and self.step_us is None and t_us > self._last_us:
             self.step_us = t_us - self._last_us
-        self.peer = addr
+        if self.peer is None:
+            self.peer = addr
+            self._peer_wall = time.monotonic()
         self._last_us = t_us
+        if self._first_us is None or t_us < self._first_us:
+            self._first_us = t_us
         self._next_us = t_us + self.step_us if self.step_us else None
         fu = m.fields_updated
         step = SensorStep(
             t_us,
-            (m.xgyro, m.ygyro, m.zgyro),
-            (m.xacc, m.yacc, m.zacc),
+            (m.xgyro, m.ygyro, m.zgyro) if fu & GYRO_BITS == GYRO_BITS else _NAN3,
+            (m.xacc, m.yacc, m.zacc) if fu & ACC_BITS == ACC_BITS else _NAN3,
             (m.xmag, m.ymag, m.zmag) if fu & MAG_BITS else None,
             m.abs_pressure * 100.0 if fu & BARO_BIT else None,
             self._sonar,

@@ -7,6 +7,7 @@ partial frame left in the parser, counting it, so a bad datagram never poisons a
 
 from __future__ import annotations
 
+import os
 import socket
 from dataclasses import dataclass, fields
 
@@ -48,6 +49,9 @@ def pack(mav: mavlink.MAVLink, msg) -> bytes:
 def parse_datagram(mav: mavlink.MAVLink, data: bytes, stats: RxStats) -> list:
     """All good messages of one datagram; bad and partial frames are counted in `stats` and dropped."""
     stats.datagrams += 1
+    if not data:  # an empty datagram carries no frame: a drop like any other
+        stats.bad_frames += 1
+        return []
     try:
         msgs = mav.parse_buffer(data) or []
     except Exception:  # pymavlink raises on some malformed input even in robust mode
@@ -74,3 +78,25 @@ def udp_socket(host: str, port: int) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind((host, port))
     return s
+
+
+def kernel_drops(sock: socket.socket) -> int:
+    """Datagrams the kernel dropped for this UDP socket because its receive buffer was full: the ``drops`` column
+    of /proc/net/udp (Linux), found by the socket's inode; 0 where that is not available. A file read (tens of
+    microseconds): call it at a low rate (SYS_STATUS, 1 Hz), not per datagram."""
+    try:
+        ino = str(os.fstat(sock.fileno()).st_ino).encode()
+        with open("/proc/net/udp", "rb") as f:
+            data = f.read()
+    except (OSError, ValueError):
+        return 0
+    key = b" " + ino + b" "
+    i = data.find(key)
+    while i >= 0:
+        start = data.rfind(b"\n", 0, i) + 1
+        end = data.find(b"\n", i)
+        p = data[start:end if end >= 0 else len(data)].split()
+        if len(p) > 12 and p[9] == ino:
+            return int(p[12])
+        i = data.find(key, i + 1)
+    return 0

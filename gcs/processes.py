@@ -10,6 +10,7 @@ a ``kill -9`` of `asmc-gcs fly` still leaves complete child logs behind.
 from __future__ import annotations
 
 import ctypes
+import os
 import signal
 import subprocess
 import sys
@@ -19,6 +20,9 @@ from pathlib import Path
 
 STOP_GRACE_S = 5.0
 STOP_SIGNAL = signal.SIGINT
+# Scheduling niceness by role. The simulator and the controller have a 5 ms deadline every step; the bridge
+# only forwards telemetry, so on a loaded machine (a fleet on two cores) it yields the CPU to them first.
+NICENESS = {"bridge": 5}
 
 
 def _die_with_parent() -> None:
@@ -28,6 +32,14 @@ def _die_with_parent() -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, STOP_SIGNAL)
     except OSError:
         pass
+
+
+def _preexec(nice: int):
+    def setup() -> None:
+        _die_with_parent()
+        if nice:
+            os.nice(nice)
+    return setup
 
 
 def signal_name(rc: int | None) -> str | None:
@@ -89,10 +101,10 @@ class Child:
 def spawn(name: str, module: str, args: list[str], log_path: Path, stdout=None, vehicle: str | None = None,
           append: bool = False) -> Child:
     """``python -m module args`` with stderr to ``log_path`` (appended to with ``append``: a restarted child
-    keeps its predecessor's log above its own)."""
+    keeps its predecessor's log above its own). The child runs at ``NICENESS`` of its role."""
     errf = open(log_path, "a" if append else "w")  # noqa: SIM115 - owned by the child
     proc = subprocess.Popen([sys.executable, "-m", module, *args], stdout=stdout, stderr=errf,
-                            stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent, text=True)
+                            stdin=subprocess.DEVNULL, preexec_fn=_preexec(NICENESS.get(name, 0)), text=True)
     errf.close()
     return Child(name, proc, log_path, vehicle, module, list(args), stdout)
 
