@@ -5,9 +5,12 @@ For N = 1, 2, 4, 6, 8, 10, 12 (stopping once the miss rate passes 1 %): start N 
 (gcs.testkit.start_fleet: simulator + controller + bridge each, real time, the GroundStation on a private
 loopback endpoint), arm and take off every one to 0.5 m through the GroundStation, hover ``--seconds``
 (default 15), stop the fleet and read each vehicle's ``stats`` lines (sitl.log: ``sent``, ``missed`` = steps
-integrated without a fresh actuator answer, ``late_steps`` = pacing overruns, ``sim_time_s``, ``wall_s``;
-controller.log: ``steps``). CPU: utime + stime of every child from /proc/<pid>/stat over the hover window,
-divided by the window's wall time and N (1.0 = one core).
+integrated without the controller's answer to their step within its budget of one control period after the
+sensors left, sitl/link.py ``SimLink.poll``; ``late_steps`` = pacing overruns, ``sim_time_s``, ``wall_s``;
+controller.log: ``steps``). ``ok`` (and so the answer) uses the whole run, start-up, arming and take-off
+included; ``hover_missed_pct`` counts the hover window alone, from the counters each simulator puts in its
+``sim/truth`` samples. CPU: utime + stime of every child from /proc/<pid>/stat over the hover window, divided by
+the window's wall time and N (1.0 = one core). Bridges run at nice 5 (gcs/processes.py ``NICENESS``).
 
 Startup correction: the simulator starts its real-time clock before it opens its Zenoh session for the ground
 truth (sitl/sim.py ``run``: ``RealTimeClock`` is made before ``TruthPublisher``), so the first
@@ -22,13 +25,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from gcs.processes import parse_stats  # noqa: E402
 from gcs.testkit import start_fleet  # noqa: E402
 
 MISS_LIMIT_PCT = 1.0
@@ -45,18 +48,9 @@ def cpu_ticks(pid: int) -> int | None:
     return int(fields[11]) + int(fields[12])  # utime, stime (fields 14, 15 of stat)
 
 
-def stats_line(log: str) -> dict:
-    lines = [ln for ln in log.splitlines() if ln.startswith("stats ")]
-    if not lines:
-        return {}
-    out = {}
-    for kv in lines[-1].split()[1:]:
-        k, _, v = kv.partition("=")
-        try:
-            out[k] = float(v) if re.search(r"[.eE]", v) else int(v)
-        except ValueError:
-            out[k] = v
-    return out
+def sim_link(v) -> dict:
+    """The simulator's HIL counters so far, from its latest ground-truth sample on the bus."""
+    return v.wait_for("sim/truth", lambda d: d.get("link") is not None, timeout=5.0)["link"]
 
 
 def trial(n: int, seconds: float) -> dict:
@@ -75,12 +69,14 @@ def trial(n: int, seconds: float) -> dict:
                 hover_fail.append(f"{v.name}: {e}")
         kinds = {c.proc.pid: c.name.rsplit(" ", 1)[-1] for c in fleet.launcher.children}
         c0 = {pid: cpu_ticks(pid) for pid in kinds}
+        link0 = {v.name: sim_link(v) for v in fleet}
         w0 = time.monotonic()
         end = w0 + seconds
         while time.monotonic() < end:
             fleet.check_alive()
             time.sleep(min(0.5, max(0.0, end - time.monotonic())))
         c1 = {pid: cpu_ticks(pid) for pid in kinds}
+        link1 = {v.name: sim_link(v) for v in fleet}
         window = time.monotonic() - w0
         alts = {}
         for v in fleet:
@@ -95,8 +91,8 @@ def trial(n: int, seconds: float) -> dict:
     tot = dict(sent=0, missed=0, late_steps=0, startup_steps=0, controller_steps=0)
     per = []
     for v in vehicles:
-        s = stats_line(v.log("sitl"))
-        c = stats_line(v.log("controller"))
+        s = parse_stats(v.log("sitl"))
+        c = parse_stats(v.log("controller"))
         startup = max(0, round((s.get("sim_time_s", 0.0) - s.get("wall_s", 0.0)) * RATE_HZ))
         startup = min(startup, s.get("missed", 0))
         tot["sent"] += s.get("sent", 0)
@@ -107,6 +103,9 @@ def trial(n: int, seconds: float) -> dict:
         per.append({"vehicle": v.name, "sent": s.get("sent"), "missed": s.get("missed"),
                     "late_steps": s.get("late_steps"), "startup_steps": startup, "controller_steps": c.get("steps"),
                     "altitude_m": alts.get(v.name)})
+    hover_steps = sum(link1[k]["steps"] - link0[k]["steps"] for k in link0)
+    hover_missed = sum(link1[k]["missed"] - link0[k]["missed"] for k in link0)
+    hover_late = sum(link1[k]["late_steps"] - link0[k]["late_steps"] for k in link0)
     sent = max(1, tot["sent"])
     cpu_total = sum(by_kind.values())
     res.update({
@@ -114,6 +113,9 @@ def trial(n: int, seconds: float) -> dict:
         "missed_pct": round(100.0 * (tot["missed"] - tot["startup_steps"]) / sent, 3),
         "missed_pct_raw": round(100.0 * tot["missed"] / sent, 3),
         "late_pct": round(100.0 * max(0, tot["late_steps"] - tot["startup_steps"]) / sent, 3),
+        "hover_steps": hover_steps, "hover_missed": hover_missed,
+        "hover_missed_pct": round(100.0 * hover_missed / max(1, hover_steps), 3),
+        "hover_late_pct": round(100.0 * hover_late / max(1, hover_steps), 3),
         "cpu_per_vehicle_cores": round(cpu_total / window / n, 4),
         "cpu_per_vehicle_by_process": {k: round(t / window / n, 4) for k, t in sorted(by_kind.items())},
         "cpu_total_cores": round(cpu_total / window, 3),
@@ -138,8 +140,8 @@ def main(argv: list[str] | None = None) -> int:
             if isinstance(e, KeyboardInterrupt):
                 raise
             r = {"n": n, "ok": False, "error": f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"}
-        print(json.dumps({k: r.get(k) for k in ("n", "ok", "missed_pct", "missed_pct_raw", "cpu_per_vehicle_cores",
-                                                 "error")}), file=sys.stderr, flush=True)
+        print(json.dumps({k: r.get(k) for k in ("n", "ok", "missed_pct", "missed_pct_raw", "hover_missed_pct",
+                                                 "cpu_per_vehicle_cores", "error")}), file=sys.stderr, flush=True)
         trials.append(r)
         if not r["ok"]:
             break

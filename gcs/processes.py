@@ -52,6 +52,28 @@ def signal_name(rc: int | None) -> str | None:
         return f"signal {-rc}"
 
 
+def parse_stats(text: str) -> dict[str, float | int | str]:
+    """The last ``stats k=v ...`` line of a child's log (``text``, the log's contents) as a dict: integers as
+    int, other numbers (also nan, inf) as float, anything else as str. Empty if the log has no stats line
+    (the child has not ended yet, or was killed by a signal)."""
+    for line in reversed(text.splitlines()):
+        if line.startswith("stats "):
+            break
+    else:
+        return {}
+    out: dict[str, float | int | str] = {}
+    for kv in line.split()[1:]:
+        k, _, v = kv.partition("=")
+        try:
+            out[k] = int(v)
+        except ValueError:
+            try:
+                out[k] = float(v)
+            except ValueError:
+                out[k] = v
+    return out
+
+
 @dataclass
 class Child:
     """One child process: ``name`` is its role (controller, bridge, simulator), ``vehicle`` whose it is, and

@@ -53,7 +53,7 @@ class SimLinkStats:
     timeouts: int = 0
     answers: int = 0  # actuator messages used
     stale: int = 0  # actuator messages for steps already done (duplicates, late answers)
-    missed: int = 0  # real time: steps integrated without a fresh answer
+    missed: int = 0  # real time: steps integrated without the answer to their step, within its budget
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -124,8 +124,10 @@ class SimLink:
             del hist[k]
         return self.controls
 
-    def poll(self, j: int) -> tuple[float, float, float, float]:
-        """Real time: take whatever answers arrived; count a miss when none answers step j or later."""
+    def poll(self, j: int, until_s: float | None = None) -> tuple[float, float, float, float]:
+        """Real time: take whatever answers arrived. Without the answer to step j, wait for it until wall time
+        ``until_s`` (perf_counter; the end of the controller's budget for step j, one control period after its
+        sensor datagram left), then count a miss and fly on the newest command there is."""
         sock = self.sock
         sock.settimeout(0.0)
         got = False
@@ -147,10 +149,39 @@ class SimLink:
         if fin is not None:
             while ready:
                 got = self._take(ready.popleft(), j, newest=True) or got
-        if not got and self._last_answered < j:
+        if self._last_answered < j and until_s is not None:
+            self._wait_until(j, until_s)
+        if self._last_answered < j:
             self.stats.missed += 1
         self._history.clear()
         return self.controls
+
+    def _wait_until(self, j: int, until_s: float) -> None:
+        """Real time: block on the socket (and the faults' delayed datagrams) until step j is answered or
+        perf_counter() passes until_s. On time this returns at once; it waits only when the simulator itself
+        ran late (a catch-up step right after a late one must not be blamed on the controller)."""
+        sock, fin, clock = self.sock, self._fin, time.perf_counter
+        ready = self._ready
+        while True:
+            now = clock()
+            if fin is not None:
+                ready.extend(fin.due(now))
+                while ready:
+                    self._take(ready.popleft(), j, newest=True)
+            if self._last_answered >= j or now >= until_s:
+                return
+            wake = until_s
+            if fin is not None and (d := fin.next_due_s()) is not None and d < wake:
+                wake = d
+            sock.settimeout(max(wake - now, 1e-5))
+            try:
+                data = sock.recv(2048)
+            except (TimeoutError, BlockingIOError, ConnectionRefusedError):
+                continue
+            if fin is not None:
+                ready.extend(fin.offer(data, clock()))
+            else:
+                self._take(data, j, newest=True)
 
     def _take(self, data: bytes, j: int, newest: bool = False) -> bool:
         ok = False

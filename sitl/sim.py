@@ -204,6 +204,9 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
     clock = None if lockstep else RealTimeClock(sim.dt_s, float(run_cfg["speed"]))  # after any slow start-up
     wall0 = time.perf_counter()
     mav = link.mav
+    # real time: the controller's budget for a step is one control period (wall) after its sensors left
+    sent_s = [0.0, 0.0]
+    budget_s = clock.period_s if clock is not None else 0.0
     try:
         k = 0
         while n_steps < 0 or k < n_steps:
@@ -212,6 +215,8 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
                     link.send_due_until(clock.t0 + k * clock.period_s)
                 clock.wait_for(k)
             link.send_step(k, sim.encode(mav, sim.sample()))
+            if clock is not None:
+                sent_s[k & 1] = time.perf_counter()
             j = k - delay
             if j < 0:
                 controls, armed = (0.0, 0.0, 0.0, 0.0), False
@@ -220,7 +225,7 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
                 armed = link.armed
             else:
                 answers = link.stats.answers
-                controls = link.poll(j)
+                controls = link.poll(j, sent_s[j & 1] + budget_s)
                 armed = link.armed
                 if link.stats.answers != answers:
                     last_answer_k = k
@@ -236,7 +241,9 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
                         print(f"actuator loss: motors stopped at t={sim.t_s:.3f} (no HIL_ACTUATOR_CONTROLS "
                               f"since t={last_answer_k * sim.dt_s:.3f})", file=sys.stderr, flush=True)
             if truth_pub is not None and k % sim.truth_every == 0:
-                truth_pub.publish(k * sim.step_us, sim.plant.state, sim.plant.on_ground)
+                truth_pub.publish(k * sim.step_us, sim.plant.state, sim.plant.on_ground,
+                                  {"steps": k, "missed": link.stats.missed,
+                                   "late_steps": clock.late_steps if clock is not None else 0})
             w_cmd = sim.step(controls, armed)
             if log is not None:
                 log.write_row(sim.truth_row(w_cmd))

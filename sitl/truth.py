@@ -18,7 +18,9 @@ class TruthPublisher:
         self.pub = self.session.declare_publisher(bus.truth_key(vehicle), encoding=bus.JSON)
         self.published = 0
 
-    def publish(self, time_usec: int, state: list[float], on_ground: bool) -> None:
+    def publish(self, time_usec: int, state: list[float], on_ground: bool, link: dict | None = None) -> None:
+        """One sample; ``link``: the simulator's HIL counters so far (steps sent, missed answers, late steps),
+        so a fleet benchmark can count deadlines over a window of its choice."""
         qw, qx, qy, qz = state[6:10]
         roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
         pitch = math.asin(max(-1.0, min(1.0, 2 * (qw * qy - qz * qx))))
@@ -29,7 +31,7 @@ class TruthPublisher:
             "vn_m_s": state[3], "ve_m_s": state[4], "vz_m_s": -state[5],
             "q_wxyz": [qw, qx, qy, qz], "roll_rad": roll, "pitch_rad": pitch, "yaw_rad": yaw,
             "p_rad_s": state[10], "q_rad_s": state[11], "r_rad_s": state[12],
-            "motors_rad_s": state[13:17], "on_ground": on_ground,
+            "motors_rad_s": state[13:17], "on_ground": on_ground, "link": link,
         }))
         self.published += 1
 
