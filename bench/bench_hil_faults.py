@@ -29,6 +29,7 @@ from pathlib import Path
 
 from asmc_link.config import dump_config, load_config
 from gcs.fly import write_results
+from gcs.processes import parse_stats
 
 
 def free_port() -> int:
@@ -37,11 +38,11 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def read_stats(text: str) -> dict[str, float]:
-    for line in reversed(text.splitlines()):
-        if line.startswith("stats "):
-            return {k: float(v) for k, v in (kv.split("=", 1) for kv in line.split()[1:])}
-    raise SystemExit(f"no stats line in:\n{text[-2000:]}")
+def read_stats(text: str) -> dict[str, float | int | str]:
+    stats = parse_stats(text)
+    if not stats:
+        raise SystemExit(f"no stats line in:\n{text[-2000:]}")
+    return stats
 
 
 def summary(run_dir: Path) -> dict:

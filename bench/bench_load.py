@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import socket
 import sys
 import threading
@@ -37,6 +36,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from asmc_link.mavio import RxStats, mavlink, new_mav, pack, parse_datagram  # noqa: E402
+from gcs.processes import parse_stats  # noqa: E402
 from gcs.testkit import start_fleet  # noqa: E402
 
 M = mavlink
@@ -138,18 +138,6 @@ def cpu_s(pid: int) -> float | None:
     return (int(f[11]) + int(f[12])) / CLK_TCK
 
 
-def stats_line(log: str) -> dict:
-    lines = [ln for ln in log.splitlines() if ln.startswith("stats ")]
-    out: dict = {}
-    for kv in (lines[-1].split()[1:] if lines else []):
-        k, _, v = kv.partition("=")
-        try:
-            out[k] = float(v) if re.search(r"[.eE]", v) else int(v)
-        except ValueError:
-            out[k] = v
-    return out
-
-
 def phase(flood: bool, seconds: float, rate_hz: float) -> dict:
     res: dict = {"flood_rate_hz": rate_hz if flood else 0.0, "window_s": seconds}
     with start_fleet(1) as fleet:
@@ -204,8 +192,8 @@ def phase(flood: bool, seconds: float, rate_hz: float) -> dict:
             })
         finally:
             port.close()
-    s = stats_line(v.log("sitl"))
-    c = stats_line(v.log("controller"))
+    s = parse_stats(v.log("sitl"))
+    c = parse_stats(v.log("controller"))
     startup = min(s.get("missed", 0), max(0, round((s.get("sim_time_s", 0.0) - s.get("wall_s", 0.0)) * RATE_HZ)))
     sent_steps = max(1, s.get("sent", 0))
     res.update({

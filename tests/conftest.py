@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcs.processes import parse_stats
+
 
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -42,12 +44,12 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     return {n: arr[:, i] for i, n in enumerate(names)}
 
 
-def read_stats(log_path: Path) -> dict[str, float]:
-    """The `stats k=v ...` line a simulator or controller prints when it ends."""
-    for line in reversed(Path(log_path).read_text().splitlines()):
-        if line.startswith("stats "):
-            return {k: float(v) for k, v in (kv.split("=", 1) for kv in line.split()[1:])}
-    raise AssertionError(f"no stats line in {log_path}")
+def read_stats(log_path: Path) -> dict[str, float | int | str]:
+    """The last `stats k=v ...` line a simulator or controller prints when it ends (gcs.processes.parse_stats)."""
+    stats = parse_stats(Path(log_path).read_text())
+    if not stats:
+        raise AssertionError(f"no stats line in {log_path}")
+    return stats
 
 
 @pytest.fixture

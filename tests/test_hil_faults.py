@@ -19,6 +19,8 @@ from asmc_link.config import dump_config, load_config
 from gcs.telemetry import flight_metrics, join_logs
 from sitl.faults import HilFaultConfig, HilFaults
 
+pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
+
 STEP_S = 0.005  # 200 Hz control rate
 
 

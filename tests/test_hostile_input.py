@@ -40,6 +40,8 @@ from asmc_link import bus
 from asmc_link.mavio import RxStats, mavlink, new_mav, pack, parse_datagram
 from asmc_link.mavio import kernel_drops as mavio_kernel_drops
 
+pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
+
 M = mavlink
 ALT = 0.5  # hover altitude, m
 ALT_TOL = 0.08  # how far the true altitude may stray from the setpoint under attack, m

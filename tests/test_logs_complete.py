@@ -17,6 +17,8 @@ from asmc_link.mavio import mavlink, new_mav, pack
 from gcs.record import RawTlogWriter
 from gcs.recorder import FLUSH_VEHICLE_MS, TlogWriter, attitude_time_ms
 
+pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
+
 
 def _on_disk(path: Path) -> int:
     """Bytes another process would read now (what survives a kill -9 of the writer)."""

@@ -30,6 +30,8 @@ from asmc_link.binlog import binlog_info
 from gcs.testkit import free_tcp_port, start_fleet, wait_until
 from sitl.sim import TRUTH_COLUMNS
 
+pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
+
 DT_S = 0.005  # the control period (200 Hz)
 FLUSH_S = 0.1  # run.log_flush_ms: the most a kill -9 may lose
 # The tolerance on top of FLUSH_S: the actuator delay and the truth log's one-row lead (a few steps) in the
@@ -167,7 +169,8 @@ def test_fly_lockstep_reports_a_killed_child_and_keeps_complete_logs(tmp_path, v
     assert [c["name"] for c in killed] == [victim]
     ob, tr = outcome["logs"]["onboard.bin"], outcome["logs"]["sim.bin"]
     assert ob == binlog_info(run / "onboard.bin") and tr == binlog_info(run / "sim.bin")
-    assert ob["rows"] > 200 and tr["rows"] > 200
+    # the kill came once the onboard log held 200 rows; a killed log may end on its last flush (200 rows)
+    assert ob["rows"] >= 200 and tr["rows"] >= 200
     # nothing lost: the process that was killed logged to within one flush period of where the other stopped
     # (the survivor was stopped cleanly, so its log is whole); a killed bridge leaves both logs whole
     lost = tr["t_last_s"] - ob["t_last_s"] if victim != "simulator" else ob["t_last_s"] - tr["t_last_s"]

@@ -26,6 +26,8 @@ from asmc_link import bus
 from gcs import router as grouter
 from gcs.testkit import free_tcp_port
 
+pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
+
 pytest.importorskip("cryptography")
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -30,6 +30,8 @@ from sitl.sensor_faults import MISSING_BITS, SONAR_UNKNOWN_M, SensorFault, Senso
 from sitl.sensors import pressure_to_altitude_m
 from sitl.sim import SensorSample, Simulator
 
+pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
+
 # ---------------------------------------------------------------------------------------------------- helpers
 
 

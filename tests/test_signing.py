@@ -29,6 +29,8 @@ from asmc_link.mavio import RxStats, new_mav, pack, parse_datagram
 from asmc_link.signing import Signing, key_from_config, wall_timestamp
 from gcs.client import GroundStation
 
+pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
+
 M = mavutil.mavlink
 PASSPHRASE = "asmc signing test passphrase"
 KEY = hashlib.sha256(PASSPHRASE.encode()).digest()
