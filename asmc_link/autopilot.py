@@ -218,7 +218,10 @@ class Autopilot:
         self.events.append(f"Takeoff to {altitude_m:.2f} m")
 
     def land(self, failsafe: bool = False) -> None:
-        self._ramp_z = self.ref.z[0]
+        # the descent ramp starts where the vehicle is when that is above its reference (pushed up through a
+        # geofence, say): a ramp from the reference would cut the thrust and drop it
+        est = self.est
+        self._ramp_z = max(self.ref.z[0], est.z_m) if est is not None else self.ref.z[0]
         self._touchdown_s = 0.0
         self.state = FlightState.FAILSAFE if failsafe else FlightState.LANDING
         self.events.append("Failsafe: landing" if failsafe else "Landing")

@@ -663,6 +663,9 @@ RANGES: list[Rule] = [
           "expected a time in (0, 10] s"),
     Rule("controller.failsafe.sensor_action", lambda v, c: v in SENSOR_FAILSAFE_ACTIONS,
           f"expected one of {', '.join(SENSOR_FAILSAFE_ACTIONS)}"),
+    Rule("controller.failsafe.fence_margin_m", lambda v, c: 0 <= v <= 10, "expected a distance in [0, 10] m"),
+    Rule("controller.failsafe.fence_action", lambda v, c: v in FAILSAFE_ACTIONS,
+          f"expected one of {', '.join(FAILSAFE_ACTIONS)}"),
     Rule("links.home.latitude_deg", lambda v, c: -90 <= v <= 90, "expected a latitude in [-90, 90]"),
     Rule("links.home.longitude_deg", lambda v, c: -180 <= v <= 180, "expected a longitude in [-180, 180]"),
 

@@ -17,6 +17,8 @@ Naming (at most 16 characters, the MAVLink param_id limit; upper case; index ord
     FS_GCS_ACTION           what GCS loss does while flying: 0 none, 1 land
     FS_SNS_TIMEOUT          sensor loss timeout (no usable IMU, or neither sonar nor baro), s of vehicle time
     FS_SNS_ACTION           what sensor loss does in the air: 0 land, 1 cut (motors off)
+    GF_ALT_MARGIN           geofence breach: estimated altitude above GF_ALT_MAX + this while flying, m
+    FS_FENCE_ACTION         what a geofence breach does: 0 none (warning only), 1 land
 
 The gains are the controller's own (`get_gain` / `set_gain`, validated there, settable in flight); the autopilot
 values live in `AutopilotSettings`, seeded from `controller.limits` and `controller.failsafe`.
@@ -69,6 +71,8 @@ class AutopilotSettings:
     require_gcs_heartbeat: bool
     sensor_timeout_s: float = 0.2
     sensor_action: str = "land"
+    fence_margin_m: float = 0.3
+    fence_action: str = "land"
 
     @classmethod
     def from_config(cls, cfg: dict) -> AutopilotSettings:
@@ -77,7 +81,8 @@ class AutopilotSettings:
         s = cls(float(lim["min_altitude_m"]), float(lim["max_altitude_m"]), float(lim["max_tilt_rad"]),
                 float(lim["takeoff_altitude_m"]), float(lim["climb_rate_m_s"]), float(lim["descent_rate_m_s"]),
                 float(fs["gcs_timeout_s"]), str(fs["action"]), bool(fs["require_gcs_heartbeat"]),
-                float(fs.get("sensor_timeout_s", 0.2)), str(fs.get("sensor_action", "land")))
+                float(fs.get("sensor_timeout_s", 0.2)), str(fs.get("sensor_action", "land")),
+                float(fs.get("fence_margin_m", 0.3)), str(fs.get("fence_action", "land")))
         err = s.problem()
         if err is not None:
             path, what, value = err
@@ -110,6 +115,11 @@ class AutopilotSettings:
         if self.sensor_action not in SENSOR_FAILSAFE_ACTIONS:
             return ("controller.failsafe.sensor_action", f"expected one of {', '.join(SENSOR_FAILSAFE_ACTIONS)}",
                     self.sensor_action)
+        if not 0.0 <= self.fence_margin_m <= 10.0:
+            return "controller.failsafe.fence_margin_m", "expected a distance in [0, 10] m", self.fence_margin_m
+        if self.fence_action not in FAILSAFE_ACTIONS:
+            return ("controller.failsafe.fence_action", f"expected one of {', '.join(FAILSAFE_ACTIONS)}",
+                    self.fence_action)
         return None
 
 
@@ -151,6 +161,9 @@ class ParamTable:
                   lambda v: self._set_setting("sensor_timeout_s", v))
         self._add("FS_SNS_ACTION", lambda: float(SENSOR_FAILSAFE_ACTIONS.index(settings.sensor_action)),
                   self._set_sensor_action)
+        self._add("GF_ALT_MARGIN", lambda: settings.fence_margin_m, lambda v: self._set_setting("fence_margin_m", v))
+        self._add("FS_FENCE_ACTION", lambda: float(FAILSAFE_ACTIONS.index(settings.fence_action)),
+                  self._set_fence_action)
         self._index = {p.name: i for i, p in enumerate(self._params)}
         if len(self._index) != len(self._params):
             raise ValueError("duplicate parameter names")
@@ -172,6 +185,11 @@ class ParamTable:
         if v not in (0.0, 1.0):
             raise ValueError("must be 0 (none) or 1 (land)")
         self.settings.failsafe_action = FAILSAFE_ACTIONS[int(v)]
+
+    def _set_fence_action(self, v: float) -> None:
+        if v not in (0.0, 1.0):
+            raise ValueError("must be 0 (none) or 1 (land)")
+        self.settings.fence_action = FAILSAFE_ACTIONS[int(v)]
 
     def _set_sensor_action(self, v: float) -> None:
         if v not in (0.0, 1.0):

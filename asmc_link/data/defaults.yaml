@@ -162,6 +162,8 @@ controller:
     require_gcs_heartbeat: true  # the failsafe is armed only once a GCS heartbeat was seen (false: from arming)
     sensor_timeout_s: 0.2     # no usable IMU sample, or neither sonar nor baro, for this long (vehicle time) in the air ...
     sensor_action: land       # ... does this: land (on what is left; open loop without the IMU) | cut (motors off)
+    fence_margin_m: 0.3       # estimated altitude above limits.max_altitude_m + this while flying (a push, a gust) ...
+    fence_action: land        # ... does this: land | none
   fts:
     # Adaptive backstepping fast terminal SMC, the paper's baseline [13], RECONSTRUCTED (full text not found):
     # equations, choices and how these gains were found in control/fts.py. Tuned on paper-study. Yaw slope
