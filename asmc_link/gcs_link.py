@@ -8,10 +8,11 @@ sensor steps, HEARTBEAT and SYS_STATUS go on by the wall clock and requests are 
 
 Telemetry (default rates, vehicle time; each changeable with MAV_CMD_SET_MESSAGE_INTERVAL):
     HEARTBEAT 1 Hz, SYS_STATUS 1 Hz, ATTITUDE and ATTITUDE_QUATERNION 50 Hz, LOCAL_POSITION_NED,
-    GLOBAL_POSITION_INT, ALTITUDE 10 Hz, EXTENDED_SYS_STATE 2 Hz, SERVO_OUTPUT_RAW 10 Hz, NAMED_VALUE_FLOAT 10 Hz
-    (16 per burst: PI_<CH>, S_<CH>, D1_<CH>, DU_<CH> for CH in Z PHI THE PSI: adaptive gain Pi, sliding variable
-    s, auxiliary state delta1, saturation excess Delta u). HOME_POSITION and AUTOPILOT_VERSION on request
-    (HOME_POSITION also after arming). A flight-state change sends HEARTBEAT and EXTENDED_SYS_STATE at once.
+    GLOBAL_POSITION_INT, ALTITUDE, VFR_HUD 10 Hz, EXTENDED_SYS_STATE 2 Hz, SERVO_OUTPUT_RAW 10 Hz, NAMED_VALUE_FLOAT
+    10 Hz (16 per burst: PI_<CH>, S_<CH>, D1_<CH>, DU_<CH> for CH in Z PHI THE PSI: adaptive gain Pi, sliding
+    variable s, auxiliary state delta1, saturation excess Delta u). HOME_POSITION, AUTOPILOT_VERSION and
+    PROTOCOL_VERSION on request (HOME_POSITION also after arming). A flight-state change sends HEARTBEAT and
+    EXTENDED_SYS_STATE at once.
     STATUSTEXT for every autopilot event and every denial.
 SYS_STATUS errors: errors_comm = frames dropped on both links (bad, foreign, from a stranger, by the kernel);
     errors_count1 HIL frames dropped (bad, from another system id, datagrams from an address other than the
@@ -28,7 +29,8 @@ Commands (COMMAND_LONG, and COMMAND_INT), each answered by COMMAND_ACK with the 
     a STATUSTEXT with the reason and changes nothing: 400 arm/disarm (force 21196), 22 takeoff (param7 m; NaN:
     controller.limits.takeoff_altitude_m), 21 land, 300 mission start, 176 set mode (base mode with
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom mode = FlightState number), 511 set / 510 get message interval,
-    512 request message, 520 autopilot capabilities, 410 home position; anything else UNSUPPORTED.
+    512 request message, 520 autopilot capabilities, 519 protocol version, 410 home position; anything else
+    UNSUPPORTED. A REQUEST_MESSAGE for a message we do not have is DENIED with an INFO STATUSTEXT (not WARNING).
     Commands for another sysid/compid are ignored and counted. A COMMAND_LONG retry (same command and params,
     confirmation > 0) and an identical COMMAND_INT right after the first get the first ACK again, unexecuted.
 Setpoints: SET_ATTITUDE_TARGET (quaternion -> roll, pitch, yaw; rates and thrust are not used: altitude holds) and
@@ -53,6 +55,24 @@ Signing (asmc_link/signing.py): with a key (links.signing_key_file, else the env
     controller's stats line (signing_*).
 Also served so standard tools finish their connection sequence: PING, TIMESYNC, an empty mission list
     (MISSION_COUNT 0), MAVLink FTP answered by NAK (parameters then come by PARAM_REQUEST_LIST).
+What QGroundControl needs (tests/test_qgc_like.py follows its source; each request is resent at most 3 times, 3 s
+    apart, and everything below is answered at once, so its initial connect never waits on a timeout):
+    AUTOPILOT_VERSION by REQUEST_MESSAGE (or 520), with the MAVLINK2 capability. PROTOCOL_VERSION by
+    REQUEST_MESSAGE 300 (or 519): QGC >= 4.1 takes any failure there for a MAVLink 1 link (max version 100).
+    A definite non-ACCEPTED ACK for AVAILABLE_MODES (so QGC shows the modes as Custom:0x<FlightState>), for
+    COMPONENT_METADATA and COMPONENT_INFORMATION (no metadata: no FTP download follows); denials of REQUEST_MESSAGE
+    are INFO because QGC reads texts of NOTICE and above aloud. PARAM_REQUEST_LIST to component 0, PARAM_VALUEs
+    with no gap over 3 s. MISSION_COUNT carrying the mission_type asked for (QGC ignores any other); its MISSION_ACK
+    is silently taken. Fence and rally are not requested: no MISSION_FENCE / MISSION_RALLY capability (the fence
+    here is GF_ALT_MIN / GF_ALT_MAX). Instruments: HEARTBEAT from component 1 (armed flag; flight mode
+    Custom:0x<n>), SYS_STATUS (ready to fly = PREARM_CHECK enabled and healthy; every enabled sensor healthy, so
+    the optical flow is not enabled below its range, autopilot.QUIET_ALT_M, where it has nothing to measure),
+    ATTITUDE_QUATERNION (preferred over ATTITUDE), ALTITUDE (preferred over GLOBAL_POSITION_INT's altitudes),
+    GLOBAL_POSITION_INT (lat/lon not 0/0, or QGC ignores the position), VFR_HUD (ground speed, climb, throttle:
+    nothing else gives them), EXTENDED_SYS_STATE (flying, landing), HOME_POSITION. No battery is modelled:
+    SYS_STATUS carries MAVLink's unknown markers and there is no BATTERY_STATUS. QGC's generic firmware plugin arms
+    and disarms (400) but offers no guided takeoff or land; 22 and 21 work when sent (COMMAND_LONG, confirmation 0,
+    unused params 0, altitude relative to home).
 """
 
 from __future__ import annotations
@@ -64,7 +84,7 @@ import time
 from collections import deque
 
 from asmc_link import config as cfgmod
-from asmc_link.autopilot import FlightState
+from asmc_link.autopilot import QUIET_ALT_M, FlightState
 from asmc_link.mavio import RxStats, kernel_drops, mavlink, new_mav, pack, parse_datagram, udp_socket
 from asmc_link.params import AutopilotSettings, ParamTable
 from asmc_link.signing import Signing
@@ -72,6 +92,45 @@ from asmc_link.signing import Signing
 CHANNEL_TAGS = ("Z", "PHI", "THE", "PSI")
 M = mavlink
 GCS_COMPONENT = M.MAV_COMP_ID_AUTOPILOT1
+
+MAVLINK_MSG_ID_PROTOCOL_VERSION = 300
+
+
+class MAVLink_protocol_version_message(M.MAVLink_message):
+    """PROTOCOL_VERSION (300), which this pymavlink's generated dialects leave out (QGroundControl asks for it)."""
+
+    id = MAVLINK_MSG_ID_PROTOCOL_VERSION
+    msgname = "PROTOCOL_VERSION"
+    fieldnames = ["version", "min_version", "max_version", "spec_version_hash", "library_version_hash"]
+    ordered_fieldnames = fieldnames
+    fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: dict[str, str] = {}
+    fieldenums_by_name: dict[str, str] = {}
+    fieldunits_by_name: dict[str, str] = {}
+    native_format = bytearray(b"<HHHBB")
+    orders = [0, 1, 2, 3, 4]
+    lengths = [1, 1, 1, 8, 8]
+    array_lengths = [0, 0, 0, 8, 8]
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8B8B")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, version, min_version, max_version, spec_version_hash, library_version_hash):
+        M.MAVLink_message.__init__(self, self.id, self.msgname)
+        self._fieldnames = self.fieldnames
+        self._instance_field = self.instance_field
+        self._instance_offset = self.instance_offset
+        self.version, self.min_version, self.max_version = version, min_version, max_version
+        self.spec_version_hash, self.library_version_hash = list(spec_version_hash), list(library_version_hash)
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(
+            self.version, self.min_version, self.max_version, *self.spec_version_hash, *self.library_version_hash),
+            force_mavlink1=force_mavlink1)
+
+
+M.mavlink_map.setdefault(MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message)
 
 # message id -> default interval in microseconds of vehicle time (0 = not streamed by default)
 DEFAULT_INTERVALS_US = {
@@ -85,8 +144,10 @@ DEFAULT_INTERVALS_US = {
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 500_000,
     M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 100_000,
     M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 100_000,
+    M.MAVLINK_MSG_ID_VFR_HUD: 100_000,
     M.MAVLINK_MSG_ID_HOME_POSITION: 0,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: 0,
+    MAVLINK_MSG_ID_PROTOCOL_VERSION: 0,
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 0,
     M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 0,
 }
@@ -138,6 +199,7 @@ COMMAND_NAMES = {
     M.MAV_CMD_MISSION_START: "Mission start", M.MAV_CMD_DO_SET_MODE: "Set mode",
     M.MAV_CMD_SET_MESSAGE_INTERVAL: "Message interval", M.MAV_CMD_GET_MESSAGE_INTERVAL: "Message interval",
     M.MAV_CMD_REQUEST_MESSAGE: "Request message", M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: "Capabilities",
+    M.MAV_CMD_REQUEST_PROTOCOL_VERSION: "Protocol version",
     M.MAV_CMD_GET_HOME_POSITION: "Home position",
 }
 
@@ -224,8 +286,10 @@ class GcsLink:
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
             M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output,
             M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: self._named_values,
+            M.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
             M.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+            MAVLINK_MSG_ID_PROTOCOL_VERSION: self._protocol_version,
             M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self._position_target,
             M.MAVLINK_MSG_ID_ATTITUDE_TARGET: self._attitude_target,
         }
@@ -256,6 +320,7 @@ class GcsLink:
         self._last_state = autopilot.state
         self._statustext_id = 0
         self._drop_prev = (0, 0)
+        self._fence_breached = False  # once per flight with action none
         self.foreign_commands = 0
         self.duplicate_commands = 0
         self.poll_deferred = 0  # reads that stopped at POLL_MAX_DATAGRAMS / POLL_BUDGET_S with input waiting
@@ -341,6 +406,8 @@ class GcsLink:
         if self._flow_seen:
             present |= M.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW
         enabled = present if ap.state != FlightState.DISARMED else present & ~CONTROL_BITS
+        if ap.est is None or ap.est.z_m < QUIET_ALT_M:  # the flow below its range (on the ground): not in use, so
+            enabled &= ~M.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW  # not "enabled and unhealthy" (QGC: all sensors healthy)
         health = CONTROL_BITS | M.MAV_SYS_STATUS_GEOFENCE  # the fence is enforced on every command
         fresh = t_us - SENSOR_FRESH_US
         if not self._stalled and ap.est is not None:
@@ -462,6 +529,22 @@ class GcsLink:
                                                          int(round(alt * 1000.0)), 0.0, 0.0, 0.0,
                                                          [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, t_us))]
 
+    def _vfr_hud(self, t_us: int) -> list[bytes]:
+        """QGroundControl's ground speed, climb rate and throttle come only from VFR_HUD (airspeed: no sensor, ground
+        speed in still air)."""
+        est = self.ap.est
+        if est is None:
+            return []
+        _, _, vx, vy = self._horizontal()
+        gs = math.hypot(vx, vy)
+        hdg = int(round(math.degrees(est.psi_rad))) % 360
+        thr = int(round(100.0 * sum(self.ap.motors_norm) / 4.0))
+        return [self._pack(self.mav.vfr_hud_encode(gs, gs, hdg, max(0, min(100, thr)), self.home[2] + est.z_m,
+                                                   est.vz_m_s))]
+
+    def _protocol_version(self, t_us: int) -> list[bytes]:
+        return [self._pack(MAVLink_protocol_version_message(200, 100, 200, bytes(8), bytes(8)))]
+
     def _autopilot_version(self, t_us: int) -> list[bytes]:
         return [self._pack(self.mav.autopilot_version_encode(
             CAPABILITIES, self._version_word, 0, 0, 0, list(b"asmclink"), [0] * 8, [0] * 8, 0, 0,
@@ -508,6 +591,11 @@ class GcsLink:
         if self._fs_armed and not self._fs_tripped and t_us - self._gcs_hb_us >= self._timeout_us \
                 and ap.state in FLYING_STATES:
             self._check_failsafe()
+        if ap.state in FLYING_STATES and ap.est is not None \
+                and ap.est.z_m > self.settings.max_altitude_m + self.settings.fence_margin_m:
+            self._fence_breach(ap.est.z_m)
+        elif self._fence_breached and ap.state not in FLYING_STATES:
+            self._fence_breached = False
         if ap.state is not self._last_state or ap.events:
             self._flush()
         if t_us >= self._next_us:
@@ -568,6 +656,20 @@ class GcsLink:
                 sev = (M.MAV_SEVERITY_CRITICAL if e.startswith("Failsafe") or "failsafe" in e else
                        M.MAV_SEVERITY_WARNING if e.endswith((" lost", " invalid")) else M.MAV_SEVERITY_INFO)
                 self.statustext(e, sev)
+
+    def _fence_breach(self, z_m: float) -> None:
+        """The estimate left the altitude geofence while flying (a push the controller could not hold): land, or
+        with FS_FENCE_ACTION none say so once per flight."""
+        if self._fence_breached:
+            return
+        self._fence_breached = True
+        s = self.settings
+        what = f"Fence breach {z_m:.2f} m > {s.max_altitude_m + s.fence_margin_m:.2f} m"  # one STATUSTEXT
+        if s.fence_action == "land":
+            self.statustext(f"{what}: failsafe land", M.MAV_SEVERITY_CRITICAL)
+            self.ap.land(failsafe=True)
+        else:
+            self.statustext(f"{what} (action none)", M.MAV_SEVERITY_WARNING)
 
     def _check_failsafe(self) -> None:
         wall = time.monotonic()
@@ -671,9 +773,10 @@ class GcsLink:
             what = COMMAND_NAMES.get(command, f"Command {command}")
             if result == M.MAV_RESULT_UNSUPPORTED:
                 self.statustext(reason or f"{what}: unsupported", M.MAV_SEVERITY_INFO)
-            else:
-                self.statustext(f"{what} denied: {reason}" if reason else f"{what} denied",
-                                M.MAV_SEVERITY_WARNING)
+            else:  # a message we do not have: INFO, as QGroundControl asks for several on every connect and reads
+                # texts of NOTICE and above aloud
+                sev = M.MAV_SEVERITY_INFO if command == M.MAV_CMD_REQUEST_MESSAGE else M.MAV_SEVERITY_WARNING
+                self.statustext(f"{what} denied: {reason}" if reason else f"{what} denied", sev)
         self._flush()
 
     def _execute(self, command: int, p, frame) -> tuple[int, str | None, list[bytes]]:
@@ -707,6 +810,8 @@ class GcsLink:
             return self._request_message(p[0], p[1])
         if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return ACC, None, self._autopilot_version(self._t_us)
+        if command == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            return ACC, None, self._protocol_version(self._t_us)
         if command == M.MAV_CMD_GET_HOME_POSITION:
             return ACC, None, self._home_position(self._t_us)
         return M.MAV_RESULT_UNSUPPORTED, f"Command {command} unsupported", []

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import queue
 import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -19,7 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import free_udp_port
+from conftest import SYSID, Gcs, Vehicle, ack_ok, free_udp_port
 from pymavlink import mavutil
 
 from asmc_link.config import load_config
@@ -34,161 +33,7 @@ def f32(x: float) -> float:
 
     return struct.unpack("<f", struct.pack("<f", x))[0]
 
-SYSID = 1
-
-
-class Gcs:
-    """A pymavlink ground station in a thread: records every message, sends heartbeats while enabled."""
-
-    def __init__(self, port: int, sysid: int = 255, compid: int = 190, heartbeat: bool = True):
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=sysid,
-                                               source_component=compid)
-        self.msgs: list = []
-        self.cv = threading.Condition()
-        self.lock = threading.Lock()
-        self.heartbeat = threading.Event()
-        self.last_heartbeat = 0.0
-        self.heartbeats_sent = 0
-        if heartbeat:
-            self.heartbeat.set()
-        self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._rx, daemon=True), threading.Thread(target=self._hb, daemon=True)]
-        for t in self._threads:
-            t.start()
-
-    def _rx(self):
-        while not self._stop.is_set():
-            try:
-                m = self.conn.recv_match(blocking=True, timeout=0.1)
-            except OSError:
-                continue
-            if m is None or m.get_type() == "BAD_DATA":
-                continue
-            m._t_wall = time.monotonic()
-            with self.cv:
-                self.msgs.append(m)
-                self.cv.notify_all()
-
-    def _hb(self):
-        while not self._stop.wait(1.0):
-            peers = getattr(self.conn, "clients", None) or self.conn.last_address  # udpin: the senders seen
-            if self.heartbeat.is_set() and peers:
-                with self.lock:
-                    self.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
-                    self.last_heartbeat = time.monotonic()
-                    self.heartbeats_sent += 1
-
-    def send(self, msg) -> None:
-        with self.lock:
-            self.conn.mav.send(msg)
-
-    def mark(self) -> int:
-        with self.cv:
-            return len(self.msgs)
-
-    def wait(self, type_: str, pred=lambda m: True, timeout: float = 5.0, since: int | None = None):
-        """The first message of this type matching pred after index `since` (default: now), or None."""
-        i = self.mark() if since is None else since
-        deadline = time.monotonic() + timeout
-        with self.cv:
-            while True:
-                while i < len(self.msgs):
-                    m = self.msgs[i]
-                    i += 1
-                    if m.get_type() == type_ and m.get_srcSystem() == SYSID and pred(m):
-                        self.after = i  # index just past the match, for the next wait
-                        return m
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return None
-                self.cv.wait(left)
-
-    def collect(self, type_: str, since: int, until: int | None = None) -> list:
-        with self.cv:
-            return [m for m in self.msgs[since:until] if m.get_type() == type_ and m.get_srcSystem() == SYSID]
-
-    def command(self, cmd: int, *params: float, retries: int = 3, timeout: float = 0.5, target=(SYSID, 1)):
-        """COMMAND_LONG like MAVSDK: resend with confirmation + 1 until the ACK comes; the ACK or None."""
-        p = list(params) + [math.nan] * (7 - len(params))
-        for conf in range(retries + 1):
-            i = self.mark()
-            self.send(self.conn.mav.command_long_encode(target[0], target[1], cmd, conf, *p))
-            ack = self.wait("COMMAND_ACK", lambda m: m.command == cmd, timeout, since=i)
-            if ack is not None:
-                return ack
-        return None
-
-    def statustext(self, needle: str, since: int, timeout: float = 3.0):
-        return self.wait("STATUSTEXT", lambda m: needle.lower() in m.text.lower(), timeout, since=since)
-
-    def state(self, timeout: float = 3.0):
-        return self.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1, timeout)
-
-    def close(self):
-        self._stop.set()
-        for t in self._threads:
-            t.join(timeout=2)
-        self.conn.close()
-
-
-class Vehicle:
-    """Controller and simulator as two real processes, real time, waiting for commands (no autostart)."""
-
-    def __init__(self, tmp_path: Path, gcs_port: int, *overrides: str, speed: float = 1.0,
-                 mode: str = "realtime", duration: str = "inf"):
-        from asmc_link.config import dump_config, load_config
-
-        self.tmp = tmp_path
-        self.hil, self.gcs_port, self.api_port = free_udp_port(), gcs_port, free_udp_port()
-        cfg = load_config("hover-short", overrides=[
-            f"links.hil_port={self.hil}", f"links.gcs_port={self.gcs_port}", f"links.api_port={self.api_port}",
-            f"run.mode={mode}", f"run.speed={speed}", "run.autostart=false", *overrides])
-        self.cfg = cfg
-        path = tmp_path / "config.yaml"
-        dump_config(cfg, path)
-        self.ctrl_log = tmp_path / "controller.log"
-        self.sim_log = tmp_path / "sitl.log"
-        self.onboard, self.truth = tmp_path / "onboard.bin", tmp_path / "sim.bin"
-        self.ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.controller", "--config", str(path),
-                                      "--log", str(self.onboard)], stderr=open(self.ctrl_log, "w"))
-        self.sim = subprocess.Popen([sys.executable, "-m", "sitl", "--config", str(path), "--duration", duration,
-                                     "--log", str(self.truth)], stderr=open(self.sim_log, "w"))
-
-    def stop(self):
-        for p in (self.sim, self.ctrl):
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT if p is self.sim else signal.SIGTERM)
-        for p in (self.sim, self.ctrl):
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=5)
-
-
-@pytest.fixture
-def vehicle_gcs(tmp_path):
-    """make(*overrides): a vehicle (configuration overrides key=value) and a GCS on its GCS port."""
-    made = []
-
-    def make(*overrides: str, heartbeat: bool = True, **kw):
-        gport = free_udp_port()
-        gcs = Gcs(gport, heartbeat=heartbeat)  # bound first, so no datagram of the vehicle is lost
-        v = Vehicle(tmp_path, gport, *overrides, **kw)
-        made.append((v, gcs))
-        hb = gcs.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1, timeout=30, since=0)
-        assert hb is not None, v.ctrl_log.read_text()
-        assert gcs.wait("ATTITUDE", timeout=30, since=0) is not None, "no sensor steps: " + v.sim_log.read_text()
-        return v, gcs
-
-    yield make
-    for v, gcs in made:
-        gcs.close()
-        v.stop()
-
-
-def _ok(ack) -> bool:
-    return ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+_ok = ack_ok
 
 
 def _altitude_reaches(gcs: Gcs, target: float, tol: float = 0.05, timeout: float = 15.0):
@@ -630,7 +475,7 @@ def test_real_mavsdk_connects_arms_takes_off_and_lands(tmp_path):
         from mavsdk.plugins.param import Param, ParamError
 
         param = Param(system)
-        assert len(param.get_all_params().float_params) == 42  # 32 ASMC gains + 10 autopilot settings
+        assert len(param.get_all_params().float_params) == 44  # 32 ASMC gains + 12 autopilot settings
         assert param.get_param_float("ASMC_Z_LAM") == pytest.approx(f32(GAINS["z"]["lam"]))
         param.set_param_float("ASMC_Z_LAM", 2.75)
         assert param.get_param_float("ASMC_Z_LAM") == pytest.approx(2.75)
@@ -683,7 +528,7 @@ def test_real_mavproxy_lists_and_sets_params_and_arms(tmp_path):
         return until(expect)
 
     try:
-        assert until("Received 42 parameters", 60) is not None, "".join(out)
+        assert until("Received 44 parameters", 60) is not None, "".join(out)
         assert f"{GAINS['z']['lam']:g}"[:3] in do("param show ASMC_Z_LAM", "ASMC_Z_LAM")
         proc.stdin.write("param set ASMC_Z_LAM 2.5\n")
         # MAVProxy's cache takes the vehicle's PARAM_VALUE echo: ask until it shows (bounded)
