@@ -22,7 +22,10 @@ def main(argv: list[str] | None = None) -> int:
     from sitl.link import ControllerSilent
     from sitl.sim import run
 
-    # SIGTERM ends the run like Ctrl-C does: the truth log is closed and the stats line printed
+    # SIGINT and SIGTERM end the run as Ctrl-C does: the truth log is closed and the stats line printed. Set
+    # explicitly: a process started with SIGINT ignored (a background job of a script) inherits that, and
+    # Python then installs no KeyboardInterrupt handler, so the ground station's stop would go unheard.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         return run(cfg, args.log, args.progress, args.duration, publish_truth=args.bus)

@@ -78,7 +78,11 @@ class SimLink:
         self._last_answered = -1
         self.spin_s = spin_s
         # (outgoing, incoming) fault injectors, None: no faults (the plain path)
-        self._fout, self._fin = faults if faults is not None else (None, None)
+        # Injected faults act from the controller's first answer on: before it, a lost or overtaken step 0 would
+        # leave a fresh controller starting the stream at step 1 (it cannot tell a lost first step from joining
+        # a running simulator), and the lockstep flight would no longer be the fault-free one.
+        self._faults = faults
+        self._fout, self._fin = None, None
         self._ready: deque[bytes] = deque()  # incoming datagrams delivered by the faults, not yet looked at
 
     def send_step(self, k: int, datagram: bytes) -> None:
@@ -196,6 +200,8 @@ class SimLink:
                 self.lockstep_peer = bool(m.flags & HIL_FLAG_LOCKSTEP)
                 self._last_answered = k
                 self.stats.answers += 1
+                if self._faults is not None and self._fout is None:
+                    self._fout, self._fin = self._faults  # the link is up: faults from now on
                 ok = True
             else:
                 self.stats.stale += 1
@@ -210,7 +216,7 @@ class SimLink:
 
     @property
     def faulty(self) -> bool:
-        """Fault injection is on (faults.hil has a non-zero setting)."""
+        """Fault injection is on (faults.hil has a non-zero setting) and acting (the link is up)."""
         return self._fout is not None
 
     def send_due_until(self, deadline_s: float) -> None:
@@ -274,7 +280,8 @@ class SimLink:
         """Injected faults per direction (`_out`: sensor datagrams, `_in`: actuator answers); zeros without
         faults, so the stats line has the same keys either way."""
         out: dict[str, int] = {}
-        for suffix, f in (("out", self._fout), ("in", self._fin)):
+        fout, fin = self._faults if self._faults is not None else (None, None)
+        for suffix, f in (("out", fout), ("in", fin)):
             st = f.stats if f is not None else HilFaultStats()
             for name, v in vars(st).items():
                 out[f"fault_{name}_{suffix}"] = v
