@@ -61,6 +61,15 @@ def read_stats(log_path: Path) -> dict[str, float | int | str]:
     return stats
 
 
+def statustexts(tlog: Path) -> list[str]:
+    """Every STATUSTEXT in a tlog, in order (what a ground station showed of the vehicle's events)."""
+    mlog = mavutil.mavlink_connection(str(tlog))
+    out = []
+    while (m := mlog.recv_match(type="STATUSTEXT")) is not None:
+        out.append(m.text)
+    return out
+
+
 @pytest.fixture
 def run_dir_of():
     def _get(result: dict) -> Path:

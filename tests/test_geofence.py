@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import fly, read_csv
-from pymavlink import mavutil
+from conftest import fly, read_csv, statustexts
 
 from asmc_link.autopilot import FlightState
 
@@ -23,14 +22,6 @@ MARGIN_M = 0.2
 PUSH = "disturbance.events=[{t_s: 4.0, duration_s: 0.4, force_up_n: 0.8}]"
 
 
-def _statustexts(tlog: Path) -> list[str]:
-    mlog = mavutil.mavlink_connection(str(tlog))
-    out = []
-    while (m := mlog.recv_match(type="STATUSTEXT")) is not None:
-        out.append(m.text)
-    return out
-
-
 def _fly_push(tmp_path: Path, action: str):
     proc, result = fly(tmp_path, "--scenario", "hover-short", "--duration", "14",
                        "--set", PUSH, "--set", f"controller.limits.max_altitude_m={CEILING_M}",
@@ -38,7 +29,7 @@ def _fly_push(tmp_path: Path, action: str):
                        "--set", f"controller.failsafe.fence_action={action}")
     assert proc.returncode == 0, proc.stderr[-3000:]
     run = Path(result["run_dir"])
-    return read_csv(run / "telemetry.csv"), _statustexts(run / "flight.tlog")
+    return read_csv(run / "telemetry.csv"), statustexts(run / "flight.tlog")
 
 
 def test_a_push_through_the_ceiling_lands_the_vehicle(tmp_path):

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import fly, free_udp_port, read_csv, read_stats
+from conftest import fly, free_udp_port, read_csv, read_stats, statustexts
 from pymavlink import mavutil
 
 from asmc_link.autopilot import Autopilot, FlightState
@@ -47,15 +47,7 @@ def _fly_faults(tmp_path: Path, events: list[str], *extra: str, duration: float 
     proc, result = fly(tmp_path, *args)
     assert proc.returncode == 0, proc.stderr[-3000:]
     run = Path(result["run_dir"])
-    return read_csv(run / "telemetry.csv"), read_stats(run / "controller.log"), _statustexts(run / "flight.tlog")
-
-
-def _statustexts(tlog: Path) -> list[str]:
-    mlog = mavutil.mavlink_connection(str(tlog))
-    out = []
-    while (m := mlog.recv_match(type="STATUSTEXT")) is not None:
-        out.append(m.text)
-    return out
+    return read_csv(run / "telemetry.csv"), read_stats(run / "controller.log"), statustexts(run / "flight.tlog")
 
 
 def _fly_in_process(cfg: dict, duration_s: float, every: int = 1):
