@@ -85,6 +85,7 @@ from collections import deque
 
 from asmc_link import config as cfgmod
 from asmc_link.autopilot import QUIET_ALT_M, FlightState
+from asmc_link.health import BARO, FLOW, IMU, MAG, SONAR
 from asmc_link.mavio import RxStats, kernel_drops, mavlink, new_mav, pack, parse_datagram, udp_socket
 from asmc_link.params import AutopilotSettings, ParamTable
 from asmc_link.signing import Signing
@@ -421,6 +422,21 @@ class GcsLink:
                 health |= M.MAV_SYS_STATUS_SENSOR_LASER_POSITION
             if seen["flow"] >= fresh:
                 health |= M.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW
+            # a sensor that delivers only NaN, absurd or rejected samples is present but not healthy (health.py);
+            # sonar and flow below their range are expected to be lost and stay as they are
+            lost = ap.health.lost
+            if lost[IMU]:
+                health &= ~(M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                            | M.MAV_SYS_STATUS_AHRS)
+            if lost[BARO]:
+                health &= ~M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            if lost[MAG]:
+                health &= ~M.MAV_SYS_STATUS_SENSOR_3D_MAG
+            if ap.est.z_m >= QUIET_ALT_M:
+                if lost[SONAR]:
+                    health &= ~M.MAV_SYS_STATUS_SENSOR_LASER_POSITION
+                if lost[FLOW]:
+                    health &= ~M.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW
             if ap.armed or ap.deny_arm() is None:
                 health |= M.MAV_SYS_STATUS_PREARM_CHECK
         hrx, grx, hst = hil.rx, self.rx, hil.stats

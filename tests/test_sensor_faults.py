@@ -318,6 +318,37 @@ def test_sonar_dropout_coasts_on_baro_and_accel_and_is_reported(tmp_path):
     assert not [x for x in texts if "failsafe" in x.lower()]
 
 
+def _sys_status_health(tlog: Path) -> list[tuple[float, int]]:
+    """(vehicle time s, SYS_STATUS onboard_control_sensors_health) through a tlog, the time taken from the
+    ATTITUDE before each SYS_STATUS."""
+    mlog = mavutil.mavlink_connection(str(tlog))
+    t_s, out = None, []
+    while (m := mlog.recv_match(type=["ATTITUDE", "SYS_STATUS"])) is not None:
+        if m.get_type() == "ATTITUDE":
+            t_s = m.time_boot_ms * 1e-3
+        elif t_s is not None:
+            out.append((t_s, m.onboard_control_sensors_health))
+    return out
+
+
+def test_a_sensor_delivering_nan_shows_unhealthy_in_sys_status_and_recovers(tmp_path):
+    """What a ground station's sensor panel shows (QGC: "all sensors healthy"): the barometer sending NaN from
+    3 to 6 s is present but unhealthy in SYS_STATUS from sensor_timeout_s after its last good sample until it
+    is back; the IMU stays healthy throughout."""
+    proc, result = fly(tmp_path, "--scenario", "hover-short",
+                       *_faults("{t_s: 3, duration_s: 3, sensor: baro, kind: nan}"))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = _sys_status_health(Path(result["run_dir"]) / "flight.tlog")
+    baro, gyro = mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    before = [h for t, h in rows if 1.0 <= t < 2.9]
+    during = [h for t, h in rows if 3.4 <= t < 5.9]
+    after = [h for t, h in rows if 6.5 <= t < 7.5]  # (the last one may come from the idle path after the end)
+    assert before and during and after, rows
+    assert all(h & baro for h in before) and all(h & baro for h in after)
+    assert not any(h & baro for h in during)
+    assert all(h & gyro for t, h in rows if 1.0 <= t < 7.5)
+
+
 def test_sonar_outliers_and_out_of_range_are_gated_and_counted(tmp_path):
     """A 1 s burst of random in-range outliers (reported valid), then 0.3 s without an echo: rejected by the gate
     (the lock-out does not re-anchor on outliers that disagree with each other), flagged invalid, altitude held."""
