@@ -35,9 +35,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from asmc_link.mavio import RxStats, mavlink, new_mav, pack, parse_datagram  # noqa: E402
+from asmc_link.mavio import mavlink, new_mav, pack  # noqa: E402
 from gcs.processes import parse_stats  # noqa: E402
-from gcs.testkit import start_fleet  # noqa: E402
+from gcs.testkit import GcsTap, start_fleet  # noqa: E402
 
 M = mavlink
 ALT = 0.5
@@ -63,55 +63,6 @@ def flood_mix(sysid: int, n: int = 400) -> list[bytes]:
             m = tx.param_set_encode(sysid, 1, SET_PARAM.encode(), ALT, M.MAV_PARAM_TYPE_REAL32)
         out.append(pack(tx, m))
     return out
-
-
-class GcsPort:
-    """The vehicle's GCS port: the controller's GCS-link address, PARAM_VALUE counts, SYS_STATUS loads."""
-
-    def __init__(self, port: int, sysid: int):
-        self.sysid = sysid
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.1)
-        self.mav = new_mav(255, M.MAV_COMP_ID_MISSIONPLANNER)
-        self.rx = RxStats()
-        self.addr = None
-        self.counts: Counter = Counter()
-        self.loads: list[int] = []
-        self.window = False
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (TimeoutError, OSError):
-                continue
-            for m in parse_datagram(self.mav, data, self.rx):
-                if m.get_srcSystem() != self.sysid:
-                    continue
-                self.addr = addr
-                t = m.get_type()
-                if t == "PARAM_VALUE":
-                    self.counts[m.param_id] += 1
-                elif t == "SYS_STATUS" and self.window:
-                    self.loads.append(m.load)
-
-    def wait_addr(self, timeout: float = 10.0):
-        end = time.monotonic() + timeout
-        while self.addr is None:
-            if time.monotonic() > end:
-                raise RuntimeError("no frame from the controller's GCS link")
-            time.sleep(0.05)
-        return self.addr
-
-    def close(self) -> None:
-        self._stop.set()
-        self.thread.join(timeout=2)
-        self.sock.close()
 
 
 def send_paced(sock: socket.socket, dst, datagrams: list[bytes], rate_hz: float, seconds: float) -> int:
@@ -142,7 +93,14 @@ def phase(flood: bool, seconds: float, rate_hz: float) -> dict:
     res: dict = {"flood_rate_hz": rate_hz if flood else 0.0, "window_s": seconds}
     with start_fleet(1) as fleet:
         v = fleet[0]
-        port = GcsPort(v.gcs_port, v.sysid)
+        loads: list[int] = []  # SYS_STATUS load (1/10 %) while the flood phase's window is open
+        window = threading.Event()
+
+        def on_message(m) -> None:
+            if window.is_set() and m.get_type() == "SYS_STATUS":
+                loads.append(m.load)
+
+        port = GcsTap(v.gcs_port, v.sysid, on_message)
         try:
             v.command("arm")
             v.command("takeoff", altitude_m=ALT)
@@ -154,7 +112,7 @@ def phase(flood: bool, seconds: float, rate_hz: float) -> dict:
             kinds = {c.proc.pid: c.name.rsplit(" ", 1)[-1] for c in fleet.launcher.children}
             cpu0 = {pid: cpu_s(pid) for pid in kinds}
             me0 = time.process_time()
-            port.window = True
+            window.set()
             t0 = time.monotonic()
             sent = 0
             if flood:
@@ -174,21 +132,22 @@ def phase(flood: bool, seconds: float, rate_hz: float) -> dict:
             res["cpu_cores"] = {k: round(v / wall, 3) for k, v in cpu.items()}
             with open("/proc/loadavg") as f:
                 res["loadavg_1min"] = float(f.read().split()[0])
-            port.window = False
+            window.clear()
             want = sent // 4
             end = time.monotonic() + 5.0
-            while time.monotonic() < end and (port.counts[READ_PARAM] - c0[READ_PARAM] < want
-                                              or port.counts[SET_PARAM] - c0[SET_PARAM] < want):
+            def answered(name: str) -> int:
+                return port.counts[("PARAM_VALUE", name)] - c0[("PARAM_VALUE", name)]
+
+            while time.monotonic() < end and (answered(READ_PARAM) < want or answered(SET_PARAM) < want):
                 time.sleep(0.05)
             sub.close()
             fleet.check_alive()
             res.update({
                 "datagrams_sent": sent,
-                "requests_unanswered": max(0, want - (port.counts[READ_PARAM] - c0[READ_PARAM]))
-                + max(0, want - (port.counts[SET_PARAM] - c0[SET_PARAM])),
+                "requests_unanswered": max(0, want - answered(READ_PARAM)) + max(0, want - answered(SET_PARAM)),
                 "true_altitude_m": [round(min(alts), 4), round(max(alts), 4)] if alts else None,
-                "sys_status_load_pct_max": max(port.loads) / 10.0 if port.loads else None,
-                "sys_status_load_pct_median": sorted(port.loads)[len(port.loads) // 2] / 10.0 if port.loads else None,
+                "sys_status_load_pct_max": max(loads) / 10.0 if loads else None,
+                "sys_status_load_pct_median": sorted(loads)[len(loads) // 2] / 10.0 if loads else None,
             })
         finally:
             port.close()

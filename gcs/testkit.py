@@ -36,7 +36,9 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -180,6 +182,88 @@ class Fleet:
     def leftovers(self) -> list[int]:
         """Pids of this fleet's children still running."""
         return [c.proc.pid for c in self.launcher.children if c.proc.poll() is None]
+
+
+class GcsTap:
+    """A raw ground-station socket on a vehicle's GCS port, for tests and benchmarks that send hand-made,
+    hostile or flooding traffic (a pymavlink parser in a thread): learns the controller's GCS-link address from
+    its frames, keeps the latest SYS_STATUS, counts the vehicle's frames by type, PARAM_VALUE by name
+    (``counts[("PARAM_VALUE", name)]``) and COMMAND_ACK by target system (``acks_to``); ``on_message(m)`` sees
+    every frame of the vehicle, under the tap's lock."""
+
+    def __init__(self, port: int, sysid: int, on_message: Callable[[Any], None] | None = None):
+        from asmc_link.mavio import RxStats, mavlink, new_mav
+
+        self.sysid = sysid
+        self.on_message = on_message
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.1)
+        self.mav = new_mav(255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
+        self.rx = RxStats()
+        self.cv = threading.Condition()
+        self.vehicle_addr: tuple[str, int] | None = None
+        self.sys_status = None
+        self.counts: Counter = Counter()  # message type, and ("PARAM_VALUE", name)
+        self.acks_to: Counter = Counter()  # COMMAND_ACK by target system
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        from asmc_link.mavio import parse_datagram
+
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (TimeoutError, OSError):
+                continue
+            msgs = parse_datagram(self.mav, data, self.rx)
+            with self.cv:
+                for m in msgs:
+                    if m.get_srcSystem() != self.sysid:
+                        continue
+                    self.vehicle_addr = addr
+                    t = m.get_type()
+                    self.counts[t] += 1
+                    if t == "SYS_STATUS":
+                        self.sys_status = m
+                    elif t == "PARAM_VALUE":
+                        self.counts[("PARAM_VALUE", m.param_id)] += 1
+                    elif t == "COMMAND_ACK":
+                        self.acks_to[m.target_system] += 1
+                    if self.on_message is not None:
+                        self.on_message(m)
+                self.cv.notify_all()
+
+    def wait(self, pred, timeout: float, what: str):
+        end = time.monotonic() + timeout
+        with self.cv:
+            while True:
+                got = pred(self)
+                if got:
+                    return got
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"timed out after {timeout:g} s waiting for {what} "
+                                         f"(SYS_STATUS {self.sys_status}, counts {dict(self.counts)})")
+                self.cv.wait(left)
+
+    def wait_addr(self, timeout: float = 10.0) -> tuple[str, int]:
+        """The controller's GCS-link address, once it sent a frame here."""
+        return self.wait(lambda t: t.vehicle_addr, timeout, "a frame from the controller's GCS link")
+
+    def fresh_sys_status(self, timeout: float = 5.0):
+        """The next SYS_STATUS (1 Hz)."""
+        n = self.counts["SYS_STATUS"]
+        self.wait(lambda t: t.counts["SYS_STATUS"] > n, timeout, "a SYS_STATUS")
+        return self.sys_status
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=2)
+        self.sock.close()
 
 
 @contextlib.contextmanager

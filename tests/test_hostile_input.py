@@ -39,6 +39,7 @@ from pymavlink.generator.mavcrc import x25crc
 from asmc_link import bus
 from asmc_link.mavio import RxStats, mavlink, new_mav, pack, parse_datagram
 from asmc_link.mavio import kernel_drops as mavio_kernel_drops
+from gcs.testkit import GcsTap
 
 pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
 
@@ -126,74 +127,6 @@ def send_paced(sock: socket.socket, dst, datagrams: list[bytes], rate_hz: float)
 
 
 # ---- the observers ---------------------------------------------------------------------------------------
-
-class GcsTap:
-    """A ground station socket on the vehicle's GCS port (pymavlink parser): learns the controller's GCS-link
-    address from its frames, keeps its latest SYS_STATUS and counts what it received."""
-
-    def __init__(self, port: int, sysid: int):
-        self.sysid = sysid
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.1)
-        self.mav = new_mav(255, M.MAV_COMP_ID_MISSIONPLANNER)
-        self.rx = RxStats()
-        self.cv = threading.Condition()
-        self.vehicle_addr: tuple[str, int] | None = None
-        self.sys_status = None
-        self.counts: Counter = Counter()  # message type, and ("PARAM_VALUE", name)
-        self.foreign_acks = 0  # COMMAND_ACK addressed to the stranger system
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (TimeoutError, OSError):
-                continue
-            msgs = parse_datagram(self.mav, data, self.rx)
-            with self.cv:
-                for m in msgs:
-                    if m.get_srcSystem() != self.sysid:
-                        continue
-                    self.vehicle_addr = addr
-                    t = m.get_type()
-                    self.counts[t] += 1
-                    if t == "SYS_STATUS":
-                        self.sys_status = m
-                    elif t == "PARAM_VALUE":
-                        self.counts[("PARAM_VALUE", m.param_id)] += 1
-                    elif t == "COMMAND_ACK" and m.target_system == STRANGER:
-                        self.foreign_acks += 1
-                self.cv.notify_all()
-
-    def wait(self, pred, timeout: float, what: str):
-        end = time.monotonic() + timeout
-        with self.cv:
-            while True:
-                got = pred(self)
-                if got:
-                    return got
-                left = end - time.monotonic()
-                if left <= 0:
-                    raise AssertionError(f"timed out after {timeout:g} s waiting for {what} "
-                                         f"(SYS_STATUS {self.sys_status}, counts {dict(self.counts)})")
-                self.cv.wait(left)
-
-    def fresh_sys_status(self, timeout: float = 5.0):
-        """The next SYS_STATUS (1 Hz)."""
-        n = self.counts["SYS_STATUS"]
-        self.wait(lambda t: t.counts["SYS_STATUS"] > n, timeout, "a SYS_STATUS")
-        return self.sys_status
-
-    def close(self) -> None:
-        self._stop.set()
-        self.thread.join(timeout=2)
-        self.sock.close()
-
 
 class TruthWatch:
     """Every ground-truth sample while it is open: the altitude's range and the number of samples."""
@@ -358,7 +291,7 @@ def test_malformed_datagrams_on_every_socket_are_dropped_and_counted(hover):
     assert st["vehicle_drop_rate_comm_pct"] >= 0
     watch.assert_held("malformed datagrams")
     hover.alive_and_flying()
-    assert hover.tap.foreign_acks == 0
+    assert hover.tap.acks_to[STRANGER] == 0
 
 
 def test_strangers_steer_nothing(hover):
@@ -424,7 +357,7 @@ def test_strangers_steer_nothing(hover):
         other.close()
     assert answered_stranger == 0, "the controller sent motor commands to a stranger"
     assert s1.errors_count2 - s0.errors_count2 < 10, "the controller skipped ahead to the stranger's steps"
-    assert tap.foreign_acks == 0
+    assert tap.acks_to[STRANGER] == 0
     assert st["sysid"] == v.sysid and st["flight_state"] in ("flying", "takeoff") and st["armed"], st
     assert st["link"]["spoofed_frames"] - b0["link"]["spoofed_frames"] >= 2 * n, st["link"]
     assert st["link"]["vehicle_addr"] == b0["link"]["vehicle_addr"], "the spoofer took the vehicle's address"
