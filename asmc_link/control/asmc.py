@@ -24,16 +24,14 @@ the reference by b_z Delta u_z / (alpha_z beta_z): 0.12 m for alpha = beta = 3, 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any
 
 from asmc_link.control.base import ControlOutput, Estimate, Reference
 from asmc_link.control.gains import (
     ChannelController,
+    ChannelGains,
     SwitchedConfig,
     check_positive,
-    strict_kwargs,
 )
 from asmc_link.vehicle import CHANNELS, VehicleParams
 
@@ -58,7 +56,7 @@ def adapt_gain(pi: float, s: float, kappa: float, pi_bar: float, pi_min: float, 
 
 
 @dataclass(frozen=True)
-class ASMCChannelGains:
+class ASMCChannelGains(ChannelGains):
     """One channel's ASMC gains (YAML controller.asmc.channels.<ch>); the paper gives no values for them."""
 
     lam: float  # lambda of the surface, eq. (28)
@@ -74,10 +72,6 @@ class ASMCChannelGains:
         check_positive(self, *(f.name for f in fields(self)))
         if self.alpha <= 0.5:
             raise ValueError(f"ASMCChannelGains.alpha must be > 1/2 (Theorem 1), got {self.alpha!r}")
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> ASMCChannelGains:
-        return cls(**strict_kwargs(cls, d))
 
 
 @dataclass(frozen=True)

@@ -54,15 +54,13 @@ The channel has no integral action: hover-short sits about 9 mm low (the tanh sa
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
 from asmc_link.control.base import ControlOutput, Estimate, Reference
 from asmc_link.control.gains import (
     ChannelController,
+    ChannelGains,
     SwitchedConfig,
-    strict_kwargs,
 )
 from asmc_link.vehicle import CHANNELS, VehicleParams
 
@@ -100,7 +98,7 @@ def _check(owner: object, positive: tuple[str, ...], nonneg: tuple[str, ...], op
 
 
 @dataclass(frozen=True)
-class FTSChannelGains:
+class FTSChannelGains(ChannelGains):
     """One channel's gains (YAML controller.fts.channels.<ch>); equation tags as in the module docstring."""
 
     c1: float  # backstepping gain of the virtual control (B2), 1/s
@@ -119,10 +117,6 @@ class FTSChannelGains:
     def __post_init__(self) -> None:
         _check(self, positive=("a", "b", "eps", "boundary_layer"),
                nonneg=("c1", "k1", "k2", "gamma", "sigma", "rho0"), open01=("q", "r"))
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> FTSChannelGains:
-        return cls(**strict_kwargs(cls, d))
 
 
 @dataclass(frozen=True)

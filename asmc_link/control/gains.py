@@ -25,6 +25,14 @@ def strict_kwargs(cls: type, d: Mapping[str, Any]) -> dict[str, Any]:
     return dict(d)
 
 
+class ChannelGains:
+    """Base of one channel's gain dataclass: ``from_dict`` takes exactly the dataclass's fields."""
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]):
+        return cls(**strict_kwargs(cls, d))
+
+
 def check_positive(owner: object, *names: str) -> None:
     """ValueError unless each named attribute is a finite number > 0."""
     for n in names:

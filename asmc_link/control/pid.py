@@ -52,6 +52,7 @@ from typing import Any
 from asmc_link.control.base import ControlOutput, Estimate, Reference
 from asmc_link.control.gains import (
     ChannelController,
+    ChannelGains,
     channel_gains,
     strict_kwargs,
 )
@@ -64,7 +65,7 @@ TANH_SAT_FACTOR = math.atanh(math.sqrt(0.9))
 
 
 @dataclass(frozen=True)
-class PIDChannelGains:
+class PIDChannelGains(ChannelGains):
     """One channel's gains (YAML controller.pid.channels.<ch>); units for z / for the angles."""
 
     k_outer: float  # (P1) outer P, 1/s
@@ -86,10 +87,6 @@ class PIDChannelGains:
         for n in ("rate_max", "d_lpf_hz"):
             if getattr(self, n) <= 0.0:
                 raise ValueError(f"{name}.{n} must be > 0, got {getattr(self, n)!r}")
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> PIDChannelGains:
-        return cls(**strict_kwargs(cls, d))
 
 
 @dataclass(frozen=True)

@@ -8,16 +8,14 @@ Output: delta1 = delta2 = 0, gain = k.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any
 
 from asmc_link.control.base import ControlOutput, Estimate, Reference
 from asmc_link.control.gains import (
     ChannelController,
+    ChannelGains,
     SwitchedConfig,
     check_positive,
-    strict_kwargs,
 )
 from asmc_link.vehicle import CHANNELS, VehicleParams
 
@@ -26,7 +24,7 @@ _ZEROS = (0.0, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
-class SMCChannelGains:
+class SMCChannelGains(ChannelGains):
     """One channel's SMC gains (YAML controller.smc.channels.<ch>)."""
 
     lam: float  # surface slope
@@ -35,10 +33,6 @@ class SMCChannelGains:
 
     def __post_init__(self) -> None:
         check_positive(self, *(f.name for f in fields(self)))
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> SMCChannelGains:
-        return cls(**strict_kwargs(cls, d))
 
 
 @dataclass(frozen=True)
