@@ -86,7 +86,17 @@ from collections import deque
 from asmc_link import config as cfgmod
 from asmc_link.autopilot import QUIET_ALT_M, FlightState
 from asmc_link.health import BARO, FLOW, IMU, MAG, SONAR
-from asmc_link.mavio import RxStats, kernel_drops, mavlink, new_mav, pack, parse_datagram, udp_socket
+from asmc_link.mavio import (
+    MAVLINK_MSG_ID_PROTOCOL_VERSION,
+    MAVLink_protocol_version_message,
+    RxStats,
+    kernel_drops,
+    mavlink,
+    new_mav,
+    pack,
+    parse_datagram,
+    udp_socket,
+)
 from asmc_link.params import AutopilotSettings, ParamTable
 from asmc_link.signing import Signing
 
@@ -94,44 +104,6 @@ CHANNEL_TAGS = ("Z", "PHI", "THE", "PSI")
 M = mavlink
 GCS_COMPONENT = M.MAV_COMP_ID_AUTOPILOT1
 
-MAVLINK_MSG_ID_PROTOCOL_VERSION = 300
-
-
-class MAVLink_protocol_version_message(M.MAVLink_message):
-    """PROTOCOL_VERSION (300), which this pymavlink's generated dialects leave out (QGroundControl asks for it)."""
-
-    id = MAVLINK_MSG_ID_PROTOCOL_VERSION
-    msgname = "PROTOCOL_VERSION"
-    fieldnames = ["version", "min_version", "max_version", "spec_version_hash", "library_version_hash"]
-    ordered_fieldnames = fieldnames
-    fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
-    fielddisplays_by_name: dict[str, str] = {}
-    fieldenums_by_name: dict[str, str] = {}
-    fieldunits_by_name: dict[str, str] = {}
-    native_format = bytearray(b"<HHHBB")
-    orders = [0, 1, 2, 3, 4]
-    lengths = [1, 1, 1, 8, 8]
-    array_lengths = [0, 0, 0, 8, 8]
-    crc_extra = 217
-    unpacker = struct.Struct("<HHH8B8B")
-    instance_field = None
-    instance_offset = -1
-
-    def __init__(self, version, min_version, max_version, spec_version_hash, library_version_hash):
-        M.MAVLink_message.__init__(self, self.id, self.msgname)
-        self._fieldnames = self.fieldnames
-        self._instance_field = self.instance_field
-        self._instance_offset = self.instance_offset
-        self.version, self.min_version, self.max_version = version, min_version, max_version
-        self.spec_version_hash, self.library_version_hash = list(spec_version_hash), list(library_version_hash)
-
-    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(
-            self.version, self.min_version, self.max_version, *self.spec_version_hash, *self.library_version_hash),
-            force_mavlink1=force_mavlink1)
-
-
-M.mavlink_map.setdefault(MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message)
 
 # message id -> default interval in microseconds of vehicle time (0 = not streamed by default)
 DEFAULT_INTERVALS_US = {

@@ -9,11 +9,60 @@ from __future__ import annotations
 
 import os
 import socket
+import struct
 from dataclasses import dataclass, fields
 
 from pymavlink.dialects.v20 import common as mavlink
 
 HEADER_LEN_V1 = mavlink.HEADER_LEN_V1
+
+
+# ---- what the generated dialect lacks ------------------------------------------------------------------------
+
+MAVLINK_MSG_ID_PROTOCOL_VERSION = 300
+
+
+class MAVLink_protocol_version_message(mavlink.MAVLink_message):
+    """PROTOCOL_VERSION (300), which this pymavlink's generated dialects leave out (QGroundControl asks for it)."""
+
+    id = MAVLINK_MSG_ID_PROTOCOL_VERSION
+    msgname = "PROTOCOL_VERSION"
+    fieldnames = ["version", "min_version", "max_version", "spec_version_hash", "library_version_hash"]
+    ordered_fieldnames = fieldnames
+    fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: dict[str, str] = {}
+    fieldenums_by_name: dict[str, str] = {}
+    fieldunits_by_name: dict[str, str] = {}
+    native_format = bytearray(b"<HHHBB")
+    orders = [0, 1, 2, 3, 4]
+    lengths = [1, 1, 1, 8, 8]
+    array_lengths = [0, 0, 0, 8, 8]
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8B8B")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, version, min_version, max_version, spec_version_hash, library_version_hash):
+        mavlink.MAVLink_message.__init__(self, self.id, self.msgname)
+        self._fieldnames = self.fieldnames
+        self._instance_field = self.instance_field
+        self._instance_offset = self.instance_offset
+        self.version, self.min_version, self.max_version = version, min_version, max_version
+        self.spec_version_hash, self.library_version_hash = list(spec_version_hash), list(library_version_hash)
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(
+            self.version, self.min_version, self.max_version, *self.spec_version_hash, *self.library_version_hash),
+            force_mavlink1=force_mavlink1)
+
+
+def register_protocol_version(dialect) -> None:
+    """Teach a pymavlink dialect module (``common`` here at import; a mavutil connection's ``ardupilotmega`` in
+    a test) to decode PROTOCOL_VERSION, so every parser of the project reads what the vehicle sends."""
+    dialect.mavlink_map.setdefault(MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message)
+
+
+register_protocol_version(mavlink)
 
 
 def new_mav(sysid: int, compid: int) -> mavlink.MAVLink:

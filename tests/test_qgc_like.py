@@ -52,7 +52,8 @@ import time
 from conftest import SYSID, Gcs, ack_ok
 from pymavlink import mavutil
 
-from asmc_link.gcs_link import MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message, quaternion_to_euler
+from asmc_link.gcs_link import quaternion_to_euler
+from asmc_link.mavio import MAVLINK_MSG_ID_PROTOCOL_VERSION, register_protocol_version
 
 M = mavutil.mavlink
 COMP = 1  # MAV_COMP_ID_AUTOPILOT1: QGC's default component, from the first HEARTBEAT
@@ -77,7 +78,7 @@ FTP_OPEN_FILE_RO, FTP_NAK, FTP_ERR_FILE_NOT_FOUND = 4, 129, 10
 def _register_protocol_version(gcs: Gcs) -> None:
     """PROTOCOL_VERSION is not in pymavlink's generated dialects: teach the GCS connection's dialect to decode it."""
     dialect = sys.modules[type(gcs.conn.mav).__module__]
-    dialect.mavlink_map.setdefault(MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message)
+    register_protocol_version(dialect)
 
 
 def qgc_command(gcs: Gcs, cmd: int, *params: float):
