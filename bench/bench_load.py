@@ -35,48 +35,22 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from asmc_link.mavio import mavlink, new_mav, pack  # noqa: E402
+from asmc_link.mavio import mavlink  # noqa: E402
 from gcs.processes import parse_stats  # noqa: E402
-from gcs.testkit import GcsTap, start_fleet  # noqa: E402
+from gcs.testkit import (  # noqa: E402
+    FLOOD_READ_PARAM,
+    FLOOD_SET_PARAM,
+    GcsTap,
+    send_paced,
+    setpoint_param_flood,
+    start_fleet,
+)
 
 M = mavlink
 ALT = 0.5
 RATE_HZ = 200.0
 CLK_TCK = os.sysconf("SC_CLK_TCK")
-READ_PARAM, SET_PARAM = "ASMC_Z_LAM", "TKO_ALT"
-
-
-def flood_mix(sysid: int, n: int = 400) -> list[bytes]:
-    """Setpoints that keep the hover, parameter reads, parameter sets to the current value, in turn."""
-    tx = new_mav(255, M.MAV_COMP_ID_MISSIONPLANNER)
-    out = []
-    for i in range(n):
-        kind = i % 4
-        if kind == 0:
-            m = tx.set_position_target_local_ned_encode(i, sysid, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111011, 0, 0,
-                                                        -ALT, 0, 0, 0, 0, 0, 0, 0, 0)
-        elif kind == 1:
-            m = tx.set_attitude_target_encode(i, sysid, 1, 0b01000111, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0)
-        elif kind == 2:
-            m = tx.param_request_read_encode(sysid, 1, READ_PARAM.encode(), -1)
-        else:
-            m = tx.param_set_encode(sysid, 1, SET_PARAM.encode(), ALT, M.MAV_PARAM_TYPE_REAL32)
-        out.append(pack(tx, m))
-    return out
-
-
-def send_paced(sock: socket.socket, dst, datagrams: list[bytes], rate_hz: float, seconds: float) -> int:
-    n = int(rate_hz * seconds)
-    t0 = time.perf_counter()
-    for i in range(n):
-        ahead = i / rate_hz - (time.perf_counter() - t0)
-        if ahead > 0.002:
-            time.sleep(ahead)
-        try:
-            sock.sendto(datagrams[i % len(datagrams)], dst)
-        except OSError:
-            pass
-    return n
+READ_PARAM, SET_PARAM = FLOOD_READ_PARAM, FLOOD_SET_PARAM
 
 
 def cpu_s(pid: int) -> float | None:
@@ -118,7 +92,9 @@ def phase(flood: bool, seconds: float, rate_hz: float) -> dict:
             if flood:
                 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 try:
-                    sent = send_paced(s, dst, flood_mix(v.sysid), rate_hz, seconds)
+                    mix = setpoint_param_flood(v.sysid, ALT)
+                    sent = int(rate_hz * seconds)
+                    send_paced(s, dst, [mix[i % len(mix)] for i in range(sent)], rate_hz)
                 finally:
                     s.close()
             else:

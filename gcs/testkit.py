@@ -266,6 +266,46 @@ class GcsTap:
         self.sock.close()
 
 
+FLOOD_READ_PARAM, FLOOD_SET_PARAM = "ASMC_Z_LAM", "TKO_ALT"
+
+
+def setpoint_param_flood(sysid: int, altitude_m: float, n: int = 400) -> list[bytes]:
+    """A load for the GCS link that changes nothing: altitude setpoints at ``altitude_m``, level attitude
+    setpoints, PARAM_REQUEST_READ of FLOOD_READ_PARAM and PARAM_SET of FLOOD_SET_PARAM to ``altitude_m`` (set it
+    as the takeoff altitude), in turn; pymavlink frames with rising sequence numbers."""
+    from asmc_link.mavio import mavlink as M
+    from asmc_link.mavio import new_mav, pack
+
+    tx = new_mav(255, M.MAV_COMP_ID_MISSIONPLANNER)
+    out = []
+    for i in range(n):
+        kind = i % 4
+        if kind == 0:
+            m = tx.set_position_target_local_ned_encode(i, sysid, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111011, 0, 0,
+                                                        -altitude_m, 0, 0, 0, 0, 0, 0, 0, 0)
+        elif kind == 1:
+            m = tx.set_attitude_target_encode(i, sysid, 1, 0b01000111, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0)
+        elif kind == 2:
+            m = tx.param_request_read_encode(sysid, 1, FLOOD_READ_PARAM.encode(), -1)
+        else:
+            m = tx.param_set_encode(sysid, 1, FLOOD_SET_PARAM.encode(), altitude_m, M.MAV_PARAM_TYPE_REAL32)
+        out.append(pack(tx, m))
+    return out
+
+
+def send_paced(sock: socket.socket, dst, datagrams: Sequence[bytes], rate_hz: float) -> None:
+    """Send at about rate_hz (bursts of a few ms; pacing only, no synchronisation)."""
+    t0 = time.perf_counter()
+    for i, d in enumerate(datagrams):
+        ahead = i / rate_hz - (time.perf_counter() - t0)
+        if ahead > 0.002:
+            time.sleep(ahead)
+        try:
+            sock.sendto(d, dst)
+        except OSError:  # ICMP unreachable from an earlier datagram, or a full buffer: keep going
+            pass
+
+
 @contextlib.contextmanager
 def start_fleet(n: int = 1, *, scenario: str | None = DEFAULT_SCENARIO, overrides: Sequence[str] = (),
                 speed: float | None = None, workdir: str | Path | None = None,

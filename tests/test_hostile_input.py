@@ -39,7 +39,7 @@ from pymavlink.generator.mavcrc import x25crc
 from asmc_link import bus
 from asmc_link.mavio import RxStats, mavlink, new_mav, pack, parse_datagram
 from asmc_link.mavio import kernel_drops as mavio_kernel_drops
-from gcs.testkit import GcsTap
+from gcs.testkit import FLOOD_READ_PARAM, FLOOD_SET_PARAM, GcsTap, send_paced, setpoint_param_flood
 
 pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
 
@@ -111,19 +111,6 @@ def kernel_drops(port: int) -> int:
             if int(p[1].rsplit(":", 1)[1], 16) == port:
                 n += int(p[12])
     return n
-
-
-def send_paced(sock: socket.socket, dst, datagrams: list[bytes], rate_hz: float) -> None:
-    """Send at about rate_hz (bursts of a few ms; pacing only, no synchronisation)."""
-    t0 = time.perf_counter()
-    for i, d in enumerate(datagrams):
-        ahead = i / rate_hz - (time.perf_counter() - t0)
-        if ahead > 0.002:
-            time.sleep(ahead)
-        try:
-            sock.sendto(d, dst)
-        except OSError:  # ICMP unreachable from an earlier datagram, or a full buffer: keep going
-            pass
 
 
 # ---- the observers ---------------------------------------------------------------------------------------
@@ -482,32 +469,12 @@ def test_queryables_answer_bad_payloads_with_errors(hover):
 
 # ---- load ------------------------------------------------------------------------------------------------
 
-def setpoint_param_mix(sysid: int) -> list[bytes]:
-    """The load: setpoints that keep the hover (altitude ALT, level), parameter reads and sets that change
-    nothing (TKO_ALT to its value), in turn. pymavlink frames with rising sequence numbers."""
-    tx = new_mav(255, M.MAV_COMP_ID_MISSIONPLANNER)
-    out = []
-    for i in range(400):
-        kind = i % 4
-        if kind == 0:
-            m = tx.set_position_target_local_ned_encode(i, sysid, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111011, 0, 0,
-                                                        -ALT, 0, 0, 0, 0, 0, 0, 0, 0)
-        elif kind == 1:
-            m = tx.set_attitude_target_encode(i, sysid, 1, 0b01000111, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0)
-        elif kind == 2:
-            m = tx.param_request_read_encode(sysid, 1, b"ASMC_Z_LAM", -1)
-        else:
-            m = tx.param_set_encode(sysid, 1, b"TKO_ALT", ALT, M.MAV_PARAM_TYPE_REAL32)
-        out.append(pack(tx, m))
-    return out
-
-
 def test_setpoint_and_param_flood_is_served_and_bounded(hover):
     """1 kHz of the mix for 3 s to the GCS link: every parameter read and set is answered (PARAM_VALUE at the
     GCS port), the setpoints are echoed (once per socket read: at most one echo per 4 control ticks, not one
     per setpoint), the vehicle holds; SYS_STATUS.load stays under 100 % of the period."""
     v, tap = hover.v, hover.tap
-    mix = setpoint_param_mix(v.sysid)
+    mix = setpoint_param_flood(v.sysid, ALT)
     n = 3000
     with tap.cv:
         c0 = Counter(tap.counts)
@@ -526,8 +493,8 @@ def test_setpoint_and_param_flood_is_served_and_bounded(hover):
     reads_of_socket = send_s * 200.0 / 4  # the controller reads its GCS socket every 4th tick at 200 Hz
 
     def served(t):
-        return (t.counts[("PARAM_VALUE", "ASMC_Z_LAM")] - c0[("PARAM_VALUE", "ASMC_Z_LAM")] >= reads
-                and t.counts[("PARAM_VALUE", "TKO_ALT")] - c0[("PARAM_VALUE", "TKO_ALT")] >= sets
+        return (t.counts[("PARAM_VALUE", FLOOD_READ_PARAM)] - c0[("PARAM_VALUE", FLOOD_READ_PARAM)] >= reads
+                and t.counts[("PARAM_VALUE", FLOOD_SET_PARAM)] - c0[("PARAM_VALUE", FLOOD_SET_PARAM)] >= sets
                 and t.counts["POSITION_TARGET_LOCAL_NED"] - c0["POSITION_TARGET_LOCAL_NED"] >= 0.5 * reads_of_socket)
 
     tap.wait(served, 10.0, f"{reads} reads and {sets} sets answered, {setpoints} setpoints echoed")
