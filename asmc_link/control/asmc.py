@@ -32,10 +32,9 @@ from asmc_link.control.gains import (
     ChannelGains,
     SwitchedConfig,
     check_positive,
+    tracking,
 )
 from asmc_link.vehicle import CHANNELS, VehicleParams
-
-_TAU = 2.0 * math.pi
 
 
 def auxiliary_step(d1: float, d2: float, b_du: float, alpha: float, beta: float,
@@ -104,10 +103,7 @@ class ASMC(ChannelController):
 
     def step(self, est: Estimate, ref: Reference, wbar_rad_s: float, dt_s: float) -> ControlOutput:
         f, b = self._model.f_b(est, wbar_rad_s)
-        rz, rphi, rth, rpsi = ref
-        err = (est.z_m - rz[0], est.phi_rad - rphi[0], est.theta_rad - rth[0],
-               math.remainder(est.psi_rad - rpsi[0], _TAU))
-        x2 = (est.vz_m_s, est.p_rad_s, est.q_rad_s, est.r_rad_s)
+        err, x2 = tracking(est, ref)
         d1s, d2s, bdus, pis, ks, umaxs = self._d1, self._d2, self._bdu, self._pi, self._k, self._umax
         sw_tanh = self._sw_tanh
         hard = self.saturation == "hard"

@@ -61,10 +61,10 @@ from asmc_link.control.gains import (
     ChannelController,
     ChannelGains,
     SwitchedConfig,
+    tracking,
 )
 from asmc_link.vehicle import CHANNELS, VehicleParams
 
-_TAU = 2.0 * math.pi
 _ZEROS = (0.0, 0.0, 0.0, 0.0)
 
 
@@ -144,10 +144,7 @@ class FTS(ChannelController):
 
     def step(self, est: Estimate, ref: Reference, wbar_rad_s: float, dt_s: float) -> ControlOutput:
         f, bb = self._model.f_b(est, wbar_rad_s)
-        rz, rphi, rth, rpsi = ref
-        err = (est.z_m - rz[0], est.phi_rad - rphi[0], est.theta_rad - rth[0],
-               math.remainder(est.psi_rad - rpsi[0], _TAU))
-        x2 = (est.vz_m_s, est.p_rad_s, est.q_rad_s, est.r_rad_s)
+        err, x2 = tracking(est, ref)
         rhos, ks, umaxs = self._rho, self._k, self._umax
         sw_tanh = self._sw_tanh
         hard = self.saturation == "hard"

@@ -13,6 +13,7 @@ from asmc_link.control.saturation import SATURATIONS
 from asmc_link.vehicle import CHANNELS, VehicleParams
 
 SWITCHINGS = ("sign", "tanh")
+TAU = 2.0 * math.pi
 
 
 def strict_kwargs(cls: type, d: Mapping[str, Any]) -> dict[str, Any]:
@@ -31,6 +32,15 @@ class ChannelGains:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]):
         return cls(**strict_kwargs(cls, d))
+
+
+def tracking(est, ref) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
+    """Per channel (z, phi, theta, psi): the error estimate - reference (yaw wrapped to [-pi, pi]) and the
+    measured rate (vertical speed up, body rates), as the sliding-mode laws use them."""
+    rz, rphi, rth, rpsi = ref
+    return ((est.z_m - rz[0], est.phi_rad - rphi[0], est.theta_rad - rth[0],
+             math.remainder(est.psi_rad - rpsi[0], TAU)),
+            (est.vz_m_s, est.p_rad_s, est.q_rad_s, est.r_rad_s))
 
 
 def check_positive(owner: object, *names: str) -> None:
