@@ -67,7 +67,7 @@ def trial(n: int, seconds: float) -> dict:
                 v.wait_for("altitude", lambda a: abs(a["altitude_m"] - 0.5) < 0.1, timeout=20)
             except TimeoutError as e:
                 hover_fail.append(f"{v.name}: {e}")
-        kinds = {c.proc.pid: c.name.rsplit(" ", 1)[-1] for c in fleet.launcher.children}
+        kinds = {c.proc.pid: c.name for c in fleet.launcher.children}  # role: controller, bridge, simulator
         c0 = {pid: cpu_ticks(pid) for pid in kinds}
         link0 = {v.name: sim_link(v) for v in fleet}
         w0 = time.monotonic()

@@ -62,7 +62,8 @@ class SimLinkStats:
 class SimLink:
     def __init__(self, controller_addr: tuple[str, int], sysid: int, step_us: int, timeout_s: float,
                  give_up_s: float = 30.0, bind_host: str = "127.0.0.1", spin_s: float = 0.0,
-                 faults: tuple[HilFaults, HilFaults] | None = None):
+                 faults: tuple[HilFaults, HilFaults] | None = None, budget_s: float | None = None):
+        """``budget_s``: real time, the controller's budget per step (wall seconds after its sensors left)."""
         self.addr = controller_addr
         self.sock = udp_socket(bind_host, 0)
         self.mav = new_mav(sysid, SIM_COMPONENT_ID)
@@ -72,6 +73,8 @@ class SimLink:
         self.rx = RxStats()
         self.stats = SimLinkStats()
         self._history: dict[int, bytes] = {}  # step -> datagram, kept until answered
+        self.budget_s = budget_s
+        self._sent_at: dict[int, float] = {}  # real time: step -> perf_counter() when its datagram left
         self.controls = (0.0, 0.0, 0.0, 0.0)
         self.armed = False
         self.lockstep_peer = False
@@ -87,6 +90,8 @@ class SimLink:
 
     def send_step(self, k: int, datagram: bytes) -> None:
         self._history[k] = datagram
+        if self.budget_s is not None:
+            self._sent_at[k] = time.perf_counter()
         if self._fout is None:
             self.sock.sendto(datagram, self.addr)
         else:
@@ -128,10 +133,10 @@ class SimLink:
             del hist[k]
         return self.controls
 
-    def poll(self, j: int, until_s: float | None = None) -> tuple[float, float, float, float]:
-        """Real time: take whatever answers arrived. Without the answer to step j, wait for it until wall time
-        ``until_s`` (perf_counter; the end of the controller's budget for step j, one control period after its
-        sensor datagram left), then count a miss and fly on the newest command there is."""
+    def poll(self, j: int) -> tuple[float, float, float, float]:
+        """Real time: take whatever answers arrived. Without the answer to step j, wait for it until the end of
+        the controller's budget for step j (``budget_s`` after its sensor datagram left), then count a miss and
+        fly on the newest command there is."""
         sock = self.sock
         sock.settimeout(0.0)
         got = False
@@ -153,8 +158,11 @@ class SimLink:
         if fin is not None:
             while ready:
                 got = self._take(ready.popleft(), j, newest=True) or got
-        if self._last_answered < j and until_s is not None:
-            self._wait_until(j, until_s)
+        sent = self._sent_at.pop(j, None)
+        for old in [k for k in self._sent_at if k < j]:
+            del self._sent_at[old]
+        if self._last_answered < j and sent is not None:
+            self._wait_until(j, sent + self.budget_s)
         if self._last_answered < j:
             self.stats.missed += 1
         self._history.clear()

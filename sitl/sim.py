@@ -176,11 +176,12 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
     run_cfg = cfg["run"]
     sim = Simulator(cfg)
     ports = cfgmod.instance_ports(cfg)
+    lockstep = run_cfg["mode"] == "lockstep"
     link = SimLink((cfg["links"]["host"], ports["hil_port"]), ports["sysid"], sim.step_us,
                    run_cfg["hil_timeout_ms"] / 1000.0,
-                   spin_s=run_cfg["hil_spin_us"] * 1e-6 if run_cfg["mode"] == "lockstep" else 0.0,
-                   faults=hil_faults_from_config(cfg))
-    lockstep = run_cfg["mode"] == "lockstep"
+                   spin_s=run_cfg["hil_spin_us"] * 1e-6 if lockstep else 0.0,
+                   faults=hil_faults_from_config(cfg),
+                   budget_s=None if lockstep else sim.dt_s / float(run_cfg["speed"]))  # one control period
     # real-time actuator-loss failsafe: steps without a fresh HIL_ACTUATOR_CONTROLS before the motors stop
     # (lockstep waits for the answers instead, so simulated time cannot run on without them)
     loss_steps = max(1, int(round(float(run_cfg["actuator_timeout_s"]) * sim.rate_hz)))
@@ -204,9 +205,6 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
     clock = None if lockstep else RealTimeClock(sim.dt_s, float(run_cfg["speed"]))  # after any slow start-up
     wall0 = time.perf_counter()
     mav = link.mav
-    # real time: the controller's budget for a step is one control period (wall) after its sensors left
-    sent_s = [0.0, 0.0]
-    budget_s = clock.period_s if clock is not None else 0.0
     try:
         k = 0
         while n_steps < 0 or k < n_steps:
@@ -215,8 +213,6 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
                     link.send_due_until(clock.t0 + k * clock.period_s)
                 clock.wait_for(k)
             link.send_step(k, sim.encode(mav, sim.sample()))
-            if clock is not None:
-                sent_s[k & 1] = time.perf_counter()
             j = k - delay
             if j < 0:
                 controls, armed = (0.0, 0.0, 0.0, 0.0), False
@@ -225,7 +221,7 @@ def run(cfg: dict, log_path: str | None, progress: bool, duration_s: float | Non
                 armed = link.armed
             else:
                 answers = link.stats.answers
-                controls = link.poll(j, sent_s[j & 1] + budget_s)
+                controls = link.poll(j)
                 armed = link.armed
                 if link.stats.answers != answers:
                     last_answer_k = k
