@@ -74,8 +74,10 @@ class TickStats:
                 "tick_over": self.over}
 
 
-class _Stop(Exception):
-    pass
+class _Stop(BaseException):
+    """SIGINT/SIGTERM: raised from the signal handler wherever the loop is. A BaseException, like
+    KeyboardInterrupt, so that no `except Exception` on the way (the datagram parser's guard against pymavlink
+    raising on malformed input) can swallow it and leave the controller running."""
 
 
 def _raise_stop(signum, frame):  # noqa: ARG001

@@ -27,6 +27,8 @@ from conftest import free_udp_port, port_overrides, read_stats
 
 from asmc_link.autopilot import LOG_COLUMNS
 from asmc_link.binlog import binlog_info
+from asmc_link.mavio import mavlink as M
+from asmc_link.mavio import new_mav, pack
 from gcs.testkit import free_tcp_port, start_fleet, wait_until
 from sitl.sim import TRUTH_COLUMNS
 
@@ -542,3 +544,28 @@ def test_kill9_of_the_recorder_loses_at_most_100ms_of_tlog(tmp_path):
     lost_s = (seen_ms - last_att) / 1000.0
     print(f"kill -9 record: tlog ends {lost_s * 1000:.0f} ms before the last attitude on the bus ({frames} frames)")
     assert lost_s <= FLUSH_S + TLOG_TOL_S
+
+
+def test_the_controllers_stop_is_not_swallowed_by_the_datagram_parser():
+    """SIGINT/SIGTERM raise the controller's stop from the signal handler wherever the loop is, often inside the
+    datagram parser, whose guard against pymavlink raising on malformed input catches Exception. While the stop
+    was an Exception, a signal landing there was counted as a bad frame and the controller ran on after the
+    ground station had stopped the others (an orphan seen in CI). Here a real timer signal fires in the middle
+    of parsing long datagrams, with the controller's own handler: the stop must come out."""
+    from asmc_link import controller
+    from asmc_link.mavio import RxStats, parse_datagram
+
+    tx = new_mav(1, M.MAV_COMP_ID_IMU)
+    frame = pack(tx, tx.hil_sensor_encode(0, 0, 0, -9.81, 0, 0, 0, 0.2, 0, 0.4, 1013.25, 0, 0, 20, 0b111111111, 0))
+    datagram = frame * (60000 // len(frame))  # about 1500 frames: milliseconds of pymavlink parsing
+    rx_mav, stats = new_mav(2, M.MAV_COMP_ID_AUTOPILOT1), RxStats()
+    old = signal.signal(signal.SIGALRM, controller._raise_stop)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.002)
+        with pytest.raises(controller._Stop):
+            for _ in range(200):  # the timer fires while one of these parses
+                parse_datagram(rx_mav, datagram, stats)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+    assert stats.bad_frames == 0  # nothing was mistaken for a bad frame
