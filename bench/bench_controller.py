@@ -9,8 +9,8 @@ import sys
 
 import numpy as np  # noqa: E402
 
-from asmc_link.config import load_config  # noqa: E402
-from gcs.inprocess import fly_in_process  # noqa: E402
+from asmc_link.common.config import load_config  # noqa: E402
+from gcs.session.inprocess import fly_in_process  # noqa: E402
 
 
 def euler(q):

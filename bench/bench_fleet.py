@@ -31,7 +31,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gcs.processes import parse_stats  # noqa: E402
+from gcs.session.processes import parse_stats  # noqa: E402
 from gcs.testkit import start_fleet  # noqa: E402
 
 MISS_LIMIT_PCT = 1.0

@@ -27,9 +27,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from asmc_link.config import dump_config, load_config
-from gcs.fly import write_results
-from gcs.processes import parse_stats
+from asmc_link.common.config import dump_config, load_config
+from gcs.session.fly import write_results
+from gcs.session.processes import parse_stats
 
 
 def free_port() -> int:
@@ -71,7 +71,7 @@ def realtime(scenario: str, overrides: list[str], out: Path) -> Path:
                                            *(f"links.{n}_port={free_port()}" for n in ("hil", "gcs", "api"))])
     dump_config(cfg, out / "config.yaml")
     ctrl_log = out / "controller.log"
-    ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.controller", "--config", str(out / "config.yaml"),
+    ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.onboard", "--config", str(out / "config.yaml"),
                              "--log", str(out / "onboard.bin")], stderr=open(ctrl_log, "w"))
     try:
         deadline = time.monotonic() + 60

@@ -35,8 +35,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from asmc_link.mavio import mavlink  # noqa: E402
-from gcs.processes import parse_stats  # noqa: E402
+from asmc_link.common.mavio import mavlink  # noqa: E402
+from gcs.session.processes import parse_stats  # noqa: E402
 from gcs.testkit import (  # noqa: E402
     FLOOD_READ_PARAM,
     FLOOD_SET_PARAM,

@@ -17,8 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from asmc_link.config import dump_config, load_config  # noqa: E402
-from gcs.inprocess import fly_in_process  # noqa: E402
+from asmc_link.common.config import dump_config, load_config  # noqa: E402
+from gcs.session.inprocess import fly_in_process  # noqa: E402
 
 
 def free_port() -> int:
@@ -33,7 +33,7 @@ def two_processes(scenario: str, overrides: list[str], tmp: Path) -> float:
                                            f"links.gcs_port={free_port()}", f"links.api_port={free_port()}"])
     path = tmp / "bench.yaml"
     dump_config(cfg, path)
-    ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.controller", "--config", str(path)],
+    ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.onboard", "--config", str(path)],
                             stderr=subprocess.PIPE, text=True)
     # wait until the controller is listening (its first stderr line) so start-up is not measured
     ctrl.stderr.readline()

@@ -48,8 +48,8 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
-from asmc_link.autopilot import FlightState
-from gcs.processes import parse_stats
+from asmc_link.common.protocol import FlightState
+from gcs.session.processes import parse_stats
 
 HOVER = "hover-short"
 TIMING_KEYS = ("wall_s", "tick_", "gcs_", "sim_time_s")  # counters that move between identical flights

@@ -8,7 +8,7 @@ objective and the flight's metrics.
 
 Objective (the one the 'fts' and 'pid' baselines were tuned with): J = RMSE(z) + sum of the RMSEs of phi,
 theta, psi over the whole flight, on ground truth against the reference, flown with the real estimator
-(`asmc_link.metrics`); +10 if the flight diverges (altitude >= 2 m or |phi|, |theta| >= 1.2 rad) and +1 if it
+(`gcs.analysis.metrics`); +10 if the flight diverges (altitude >= 2 m or |phi|, |theta| >= 1.2 rad) and +1 if it
 touches the ground after take-off (true altitude <= 0.02 m after t = 3 s). A flight is 'ok' when neither.
 
 For 'asmc' the search also requires the paper's adaptation mechanism (Remark 2): in every reference segment of
@@ -38,10 +38,10 @@ from pathlib import Path
 
 import numpy as np  # noqa: E402
 
-from asmc_link.autopilot import Autopilot  # noqa: E402
-from asmc_link.config import load_config  # noqa: E402
-from asmc_link.metrics import compute_metrics  # noqa: E402
-from gcs.inprocess import to_step  # noqa: E402
+from asmc_link.common.config import load_config  # noqa: E402
+from asmc_link.onboard.autopilot import Autopilot  # noqa: E402
+from gcs.analysis.metrics import compute_metrics  # noqa: E402
+from gcs.session.inprocess import to_step  # noqa: E402
 from sitl.sim import Simulator  # noqa: E402
 
 CHANNELS = ("z", "phi", "theta", "psi")

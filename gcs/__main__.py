@@ -8,7 +8,10 @@ import signal
 import sys
 import threading
 
-from gcs import certs, commands, commands_analysis, commands_vehicle
+from gcs.cli import analysis as commands_analysis
+from gcs.cli import commands
+from gcs.cli import vehicle as commands_vehicle
+from gcs.station import certs
 
 
 def build_parser() -> argparse.ArgumentParser:

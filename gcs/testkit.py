@@ -11,9 +11,9 @@ registered through the ``pytest11`` entry point, so installing asmc-link makes t
     def test_two(asmc_fleet):
         a, b = asmc_fleet(2)                               # mambo1, mambo2 on one bus
 
-Everything runs for real: the processes of ``asmc-gcs sim`` (gcs.sim.Fleet: per vehicle ``python -m sitl``
-in real time, ``python -m asmc_link.controller`` with ``run.autostart=false``, its own ``python -m
-asmc_link.bridge``), UDP ports found by binding port 0 on loopback, a free TCP port for Zenoh where the
+Everything runs for real: the processes of ``asmc-gcs sim`` (gcs.session.sim.Fleet: per vehicle ``python -m sitl``
+in real time, ``python -m asmc_link.onboard.controller`` with ``run.autostart=false``, its own ``python -m
+asmc_link.bridge.vehicle_bridge``), UDP ports found by binding port 0 on loopback, a free TCP port for Zenoh where the
 fixture's GroundStation listens and the bridges connect. Teardown stops every child (SIGINT, then SIGKILL after
 the grace period) and closes the session: no process or port is left.
 
@@ -24,7 +24,7 @@ of any scope.
 
 Handles: ``Fleet`` (``.gcs``, ``.endpoint``, ``.vehicles``, ``fleet[0]`` / ``fleet["mambo2"]``, ``.cli(...)``)
 and ``Vehicle`` (``.gcs``, ``.name``, ``.sysid``, ``.command(name, **args)`` -> the ACK reply or a
-gcs.client error, ``.wait_for(topic, predicate, timeout)``, ``.latest(topic)``, ``.status()``,
+gcs.station.client error, ``.wait_for(topic, predicate, timeout)``, ``.latest(topic)``, ``.status()``,
 ``.param_get(name)`` -> value, ``.param_set(name, value)`` -> the value the vehicle echoed, ``.cli(...)``:
 run ``python -m gcs ...`` against this vehicle, ``.log(process)``).
 """
@@ -163,7 +163,7 @@ class Fleet:
 
     def check_alive(self) -> None:
         """Fail the test (with the child's last error line) if any process of the fleet died."""
-        from gcs.sim import Fleet as Launcher
+        from gcs.session.sim import Fleet as Launcher
 
         d = self.launcher.dead()
         if d is not None:
@@ -192,7 +192,7 @@ class GcsTap:
     every frame of the vehicle, under the tap's lock."""
 
     def __init__(self, port: int, sysid: int, on_message: Callable[[Any], None] | None = None):
-        from asmc_link.mavio import RxStats, mavlink, new_mav
+        from asmc_link.common.mavio import RxStats, mavlink, new_mav
 
         self.sysid = sysid
         self.on_message = on_message
@@ -212,7 +212,7 @@ class GcsTap:
         self.thread.start()
 
     def _run(self) -> None:
-        from asmc_link.mavio import parse_datagram
+        from asmc_link.common.mavio import parse_datagram
 
         while not self._stop.is_set():
             try:
@@ -273,8 +273,8 @@ def setpoint_param_flood(sysid: int, altitude_m: float, n: int = 400) -> list[by
     """A load for the GCS link that changes nothing: altitude setpoints at ``altitude_m``, level attitude
     setpoints, PARAM_REQUEST_READ of FLOOD_READ_PARAM and PARAM_SET of FLOOD_SET_PARAM to ``altitude_m`` (set it
     as the takeoff altitude), in turn; pymavlink frames with rising sequence numbers."""
-    from asmc_link.mavio import mavlink as M
-    from asmc_link.mavio import new_mav, pack
+    from asmc_link.common.mavio import mavlink as M
+    from asmc_link.common.mavio import new_mav, pack
 
     tx = new_mav(255, M.MAV_COMP_ID_MISSIONPLANNER)
     out = []
@@ -311,10 +311,10 @@ def start_fleet(n: int = 1, *, scenario: str | None = DEFAULT_SCENARIO, override
                 speed: float | None = None, workdir: str | Path | None = None,
                 ready_timeout: float = 30.0) -> Iterator[Fleet]:
     """Start n vehicles in real time on a private bus; stop everything on exit."""
-    from asmc_link.config import load_config
-    from gcs.client import GroundStation
-    from gcs.sim import Fleet as Launcher
-    from gcs.sim import FleetError, vehicle_configs
+    from asmc_link.common.config import load_config
+    from gcs.session.sim import Fleet as Launcher
+    from gcs.session.sim import FleetError, vehicle_configs
+    from gcs.station.client import GroundStation
 
     ov = list(overrides) + ([f"run.speed={speed}"] if speed is not None else [])
     cfg = load_config(scenario=scenario, overrides=ov)
@@ -323,7 +323,7 @@ def start_fleet(n: int = 1, *, scenario: str | None = DEFAULT_SCENARIO, override
     ports = _distinct_udp_ports(2 * n + 1)
     cfgs = vehicle_configs(cfg, n, endpoint, ports=[(ports[2 * k], ports[2 * k + 1]) for k in range(n)],
                            gcs_port=ports[-1])
-    from asmc_link import config as cfgmod
+    from asmc_link.common import config as cfgmod
 
     launcher = Launcher(cfgs, [wd / cfgmod.instance_ports(c)["name"] for c in cfgs])
     gs = GroundStation({**cfg["zenoh"], "listen": [endpoint], "connect": []}).open()

@@ -6,7 +6,7 @@ import argparse
 import signal
 import sys
 
-from asmc_link.cli_common import add_config_args, config_from_args
+from asmc_link.common.cli import add_config_args, config_from_args
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from asmc_link.vehicle import CHANNELS, VehicleParams
+from asmc_link.common.vehicle import CHANNELS, VehicleParams
 
 ZERO3 = (0.0, 0.0, 0.0)
 _EVENT_KEYS = ("t_s", "duration_s", "force_up_n", "force_ned_n", "torque_body_n_m")

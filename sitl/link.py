@@ -20,8 +20,8 @@ import time
 from collections import deque
 from dataclasses import dataclass, fields
 
-from asmc_link.hil_link import HIL_FLAG_LOCKSTEP, SIM_COMPONENT_ID
-from asmc_link.mavio import RxStats, mavlink, new_mav, parse_datagram, udp_socket
+from asmc_link.common.mavio import RxStats, mavlink, new_mav, parse_datagram, udp_socket
+from asmc_link.common.protocol import HIL_FLAG_LOCKSTEP, SIM_COMPONENT_ID
 from sitl.faults import HilFaults, HilFaultStats
 
 

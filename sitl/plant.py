@@ -5,7 +5,7 @@ State: a flat list of 17 floats (cheap in CPython, no numpy for one vehicle)
     [6:10]  quaternion (qw, qx, qy, qz), body (FRD) -> NED
     [10:13] body rates p, q, r, rad/s     [13:17] motor speeds w1..w4, rad/s
 
-Forces and torques (frames, rotor layout and the mixing of eq. (4) are those of `asmc_link.vehicle`):
+Forces and torques (frames, rotor layout and the mixing of eq. (4) are those of `asmc_link.common.vehicle`):
 - thrust kt sum(w^2) along -z body; roll/pitch torque arm_m * u_phi/u_theta, yaw torque yaw_arm_m * u_psi;
 - Euler's equation I w' = tau - w x I w (gives eq. (5)'s (Iy-Iz)/Ix q r terms);
 - gyroscopic rotor torque with Wbar = w1 - w2 + w3 - w4, signed as eq. (5) prints it:
@@ -33,7 +33,7 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
-from asmc_link.vehicle import VehicleParams
+from asmc_link.common.vehicle import VehicleParams
 
 ZERO3 = (0.0, 0.0, 0.0)
 N_STATE = 17

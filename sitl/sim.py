@@ -10,11 +10,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from asmc_link import config as cfgmod
-from asmc_link.binlog import BinLogWriter
-from asmc_link.hil_link import BARO_BIT, MAG_BITS
-from asmc_link.mavio import mavlink as mavlink_consts
-from asmc_link.mavio import pack
+from asmc_link.common import config as cfgmod
+from asmc_link.common.binlog import BinLogWriter
+from asmc_link.common.mavio import mavlink as mavlink_consts
+from asmc_link.common.mavio import pack
+from asmc_link.common.protocol import BARO_BIT, MAG_BITS
 from sitl import disturbances, sensor_faults, sensors
 from sitl.clock import RealTimeClock
 from sitl.faults import hil_faults_from_config

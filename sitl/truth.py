@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import time
 
-from asmc_link import bus
+from asmc_link.common import bus
 
 
 class TruthPublisher:

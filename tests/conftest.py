@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from gcs.processes import parse_stats
+from gcs.session.processes import parse_stats
 
 M = mavutil.mavlink
 
@@ -54,7 +54,7 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 
 def read_stats(log_path: Path) -> dict[str, float | int | str]:
-    """The last `stats k=v ...` line a simulator or controller prints when it ends (gcs.processes.parse_stats)."""
+    """The last `stats k=v ...` line a simulator or controller prints when it ends (processes.parse_stats)."""
     stats = parse_stats(Path(log_path).read_text())
     if not stats:
         raise AssertionError(f"no stats line in {log_path}")
@@ -185,7 +185,7 @@ class Vehicle:
 
     def __init__(self, tmp_path: Path, gcs_port: int, *overrides: str, speed: float = 1.0,
                  mode: str = "realtime", duration: str = "inf"):
-        from asmc_link.config import dump_config, load_config
+        from asmc_link.common.config import dump_config, load_config
 
         self.tmp = tmp_path
         self.hil, self.gcs_port, self.api_port = free_udp_port(), gcs_port, free_udp_port()
@@ -198,7 +198,7 @@ class Vehicle:
         self.ctrl_log = tmp_path / "controller.log"
         self.sim_log = tmp_path / "sitl.log"
         self.onboard, self.truth = tmp_path / "onboard.bin", tmp_path / "sim.bin"
-        self.ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.controller", "--config", str(path),
+        self.ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.onboard", "--config", str(path),
                                       "--log", str(self.onboard)], stderr=open(self.ctrl_log, "w"))
         self.sim = subprocess.Popen([sys.executable, "-m", "sitl", "--config", str(path), "--duration", duration,
                                      "--log", str(self.truth)], stderr=open(self.sim_log, "w"))

@@ -11,7 +11,7 @@ import pytest
 import yaml
 from conftest import fly
 
-from gcs import compare
+from gcs.analysis import compare
 
 PNG_SIG = b"\x89PNG\r\n\x1a\n"
 RUN_FIGS = {f"{kind}_{ch}.png" for kind in ("tracking", "input", "gain") for ch in ("z", "phi", "theta", "psi")}
@@ -27,7 +27,7 @@ def blank_png_size(tmp_path_factory) -> int:
     """Size of an empty figure of the same size and dpi: a drawn figure must be larger."""
     from matplotlib.figure import Figure
 
-    from gcs import plots
+    from gcs.analysis import plots
 
     p = tmp_path_factory.mktemp("blank") / "blank.png"
     fig = Figure(figsize=plots.SIZE, dpi=plots.DPI)

@@ -17,14 +17,14 @@ import pytest
 import yaml
 
 import asmc_link
-from asmc_link.control.asmc import ASMC, ASMCChannelGains, ASMCConfig, adapt_gain, auxiliary_step
-from asmc_link.control.base import ControlOutput, Estimate, Reference
-from asmc_link.control.factory import REGISTRY, make_controller, register
-from asmc_link.control.model import TILT_COS_FLOOR, NominalModel
-from asmc_link.control.saturation import delta_u, g_hard, g_tanh, saturation_function
-from asmc_link.control.smc import SMC, SMCChannelGains, SMCConfig
-from asmc_link.mixer import Mixer
-from asmc_link.vehicle import CHANNELS, VehicleParams
+from asmc_link.common.vehicle import CHANNELS, VehicleParams
+from asmc_link.onboard.control.asmc import ASMC, ASMCChannelGains, ASMCConfig, adapt_gain, auxiliary_step
+from asmc_link.onboard.control.base import ControlOutput, Estimate, Reference
+from asmc_link.onboard.control.factory import REGISTRY, make_controller, register
+from asmc_link.onboard.control.model import TILT_COS_FLOOR, NominalModel
+from asmc_link.onboard.control.saturation import delta_u, g_hard, g_tanh, saturation_function
+from asmc_link.onboard.control.smc import SMC, SMCChannelGains, SMCConfig
+from asmc_link.onboard.mixer import Mixer
 
 DEFAULTS = yaml.safe_load((Path(asmc_link.__file__).parent / "data" / "defaults.yaml").read_text())
 PAPER = VehicleParams.from_dict("paper", DEFAULTS["vehicle"]["profiles"]["paper"])

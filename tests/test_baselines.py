@@ -18,13 +18,13 @@ import yaml
 from conftest import fly, read_csv
 
 import asmc_link
-from asmc_link.config import ConfigError, load_config
-from asmc_link.control.base import ControlOutput, Estimate, Reference
-from asmc_link.control.factory import REGISTRY, make_controller
-from asmc_link.control.fts import FTS, FTSChannelGains, FTSConfig, terminal
-from asmc_link.control.pid import PID, TANH_SAT_FACTOR, PIDChannelGains, PIDConfig
-from asmc_link.vehicle import CHANNELS, VehicleParams
-from gcs.inprocess import fly_in_process
+from asmc_link.common.config import ConfigError, load_config
+from asmc_link.common.vehicle import CHANNELS, VehicleParams
+from asmc_link.onboard.control.base import ControlOutput, Estimate, Reference
+from asmc_link.onboard.control.factory import REGISTRY, make_controller
+from asmc_link.onboard.control.fts import FTS, FTSChannelGains, FTSConfig, terminal
+from asmc_link.onboard.control.pid import PID, TANH_SAT_FACTOR, PIDChannelGains, PIDConfig
+from gcs.session.inprocess import fly_in_process
 from sitl.plant import euler_from_quat
 
 DEFAULTS = yaml.safe_load((Path(asmc_link.__file__).parent / "data" / "defaults.yaml").read_text())
@@ -73,7 +73,7 @@ def test_defaults_validate_and_the_factory_builds_each_baseline(kind):
 
 @pytest.mark.parametrize("kind", BASELINES)
 def test_every_gain_has_a_mavlink_parameter_name(kind):
-    params = pytest.importorskip("asmc_link.params")
+    params = pytest.importorskip("asmc_link.onboard.params")
     ctl = make_controller(load_config("hover-short", overrides=[f"controller.type={kind}"])["controller"], PAPER)
     names = {params.gain_param_name(kind, ch, g) for ch in CHANNELS for g in ctl.gain_names()}
     assert len(names) == 4 * len(ctl.gain_names())  # at most 16 characters (else ValueError) and unique

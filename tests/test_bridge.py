@@ -18,9 +18,9 @@ import pytest
 from conftest import free_udp_port
 from pymavlink.dialects.v20 import common as mavlink
 
-from asmc_link import bus
-from asmc_link.mavio import RxStats, new_mav, parse_datagram
-from gcs.client import (
+from asmc_link.common import bus
+from asmc_link.common.mavio import RxStats, new_mav, parse_datagram
+from gcs.station.client import (
     BadCommand,
     CommandDenied,
     CommandTimeout,
@@ -120,7 +120,7 @@ def stack(tmp_path_factory):
     procs = Procs(tmp)
     try:
         procs.start("bridge", "-m", "asmc_link.bridge", *common, "--set", f"zenoh.connect=['{endpoint}']")
-        procs.start("controller", "-m", "asmc_link.controller", *common)
+        procs.start("controller", "-m", "asmc_link.onboard", *common)
         procs.start("sitl", "-m", "sitl", *common, "--duration", "inf")
         wait_vehicle(gs, VEHICLE, procs)
         yield gs, endpoint, procs
@@ -145,8 +145,8 @@ def test_config_and_keys():
 
 
 def test_flight_state_names_mirror_the_autopilot():
-    from asmc_link.autopilot import FlightState
-    from asmc_link.bridge import FLIGHT_STATES
+    from asmc_link.bridge.vehicle_bridge import FLIGHT_STATES
+    from asmc_link.common.protocol import FlightState
 
     assert FLIGHT_STATES == {int(s): s.name.lower() for s in FlightState}
 
@@ -387,7 +387,7 @@ def test_signed_link_needs_the_key(stack, tmp_path):
     common = vehicle_args(links__signing_key_file=key, links__name="signed")
     procs = Procs(tmp_path)
     try:
-        procs.start("controller", "-m", "asmc_link.controller", *common)
+        procs.start("controller", "-m", "asmc_link.onboard", *common)
         procs.start("sitl", "-m", "sitl", *common, "--duration", "inf")
         unsigned = procs.start("bridge", "-m", "asmc_link.bridge", *common, "--set", "links.signing_key_file=''",
                                "--set", "links.signing_key_env=''",
@@ -408,7 +408,7 @@ def test_signed_link_needs_the_key(stack, tmp_path):
 
 
 def test_router_carries_the_bus_between_clients(tmp_path):
-    from gcs.router import run_router
+    from gcs.station.router import run_router
 
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     stop, lines = threading.Event(), []

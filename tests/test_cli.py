@@ -102,7 +102,7 @@ def test_late_joiner_sees_every_vehicle_and_its_state_within_a_second(pair):
 
 
 def test_simulator_ground_truth_is_on_the_bus_and_agrees_with_the_estimate(pair):
-    from asmc_link import bus
+    from asmc_link.common import bus
 
     v = pair[1]
     q: queue.SimpleQueue = queue.SimpleQueue()

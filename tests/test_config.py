@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from asmc_link.config import (
+from asmc_link.common.config import (
     CONTROLLER_TYPES,
     DEFAULT_SCENARIO,
     ConfigError,
@@ -351,7 +351,7 @@ def test_exit_on_config_error(capsys):
 
 
 def test_exit_status_2_in_a_real_process():
-    code = ("from asmc_link.config import exit_on_config_error, load_config\n"
+    code = ("from asmc_link.common.config import exit_on_config_error, load_config\n"
             "exit_on_config_error(lambda: load_config(overrides=['run.mode=fast']))()\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2

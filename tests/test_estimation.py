@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 import yaml
 
-from asmc_link.control.base import Estimate
-from asmc_link.estimation import attitude as attmod
-from asmc_link.estimation.altitude import AltitudeConfig, AltitudeFilter, pressure_to_altitude_m
-from asmc_link.estimation.attitude import AttitudeConfig, AttitudeFilter, dcm_from_quat, quat_from_euler
-from asmc_link.estimation.estimator import Estimator
+from asmc_link.onboard.control.base import Estimate
+from asmc_link.onboard.estimation import attitude as attmod
+from asmc_link.onboard.estimation.altitude import AltitudeConfig, AltitudeFilter, pressure_to_altitude_m
+from asmc_link.onboard.estimation.attitude import AttitudeConfig, AttitudeFilter, dcm_from_quat, quat_from_euler
+from asmc_link.onboard.estimation.estimator import Estimator
 
 DEFAULTS = yaml.safe_load(resources.files("asmc_link").joinpath("data/defaults.yaml").read_text())
 SENS = DEFAULTS["sensors"]
@@ -709,8 +709,8 @@ def test_paper_study_in_process_estimates_track_truth():
     """The closed loop (gcs/inprocess.py: the same Simulator and Autopilot as the real processes) on the
     paper's 60 s study: the controller flies on the estimate, sustained tilts of 0.5-0.8 rad, up to ~50 m/s."""
 
-    from asmc_link.config import load_config
-    from gcs.inprocess import fly_in_process
+    from asmc_link.common.config import load_config
+    from gcs.session.inprocess import fly_in_process
 
     cfg = load_config("paper-study")
     _, _, rows = fly_in_process(cfg, 60.0, record=True)

@@ -16,7 +16,7 @@ import pytest
 from conftest import fly, free_udp_port, port_overrides, read_csv, read_stats
 from pymavlink import mavutil
 
-from asmc_link.autopilot import LOG_COLUMNS
+from asmc_link.onboard.autopilot import LOG_COLUMNS
 
 
 def test_short_flight_reaches_and_holds_half_a_metre(tmp_path, run_dir_of):
@@ -133,14 +133,14 @@ class LossyRelay:
 
 def _start_pair(tmp_path: Path, sim_hil_port: int, ctrl_hil_port: int, duration: float, overrides=()):
     """Controller and simulator started by hand, so a relay can sit between them."""
-    from asmc_link.config import dump_config, load_config
+    from asmc_link.common.config import dump_config, load_config
 
     gcs, api = free_udp_port(), free_udp_port()
     cfg = load_config("hover-short", overrides=[f"links.gcs_port={gcs}", f"links.api_port={api}",
                                                 "run.hil_timeout_ms=20", *overrides])
     cfg_path = tmp_path / "config.yaml"
     dump_config(cfg, cfg_path)
-    ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.controller", "--config", str(cfg_path),
+    ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.onboard", "--config", str(cfg_path),
                              "--set", f"links.hil_port={ctrl_hil_port}", "--log", str(tmp_path / "onboard.bin")],
                             stderr=open(tmp_path / "controller.log", "w"))
     deadline = time.monotonic() + 30
@@ -165,7 +165,7 @@ def _fly_pair(tmp_path: Path, relay_args=None):
         ctrl.wait(timeout=10)
         if relay:
             relay.close()
-    from gcs.telemetry import join_logs
+    from gcs.analysis.telemetry import join_logs
 
     return join_logs(tmp_path / "onboard.bin", tmp_path / "sim.bin"), relay
 

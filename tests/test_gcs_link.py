@@ -21,7 +21,7 @@ import pytest
 from conftest import SYSID, Gcs, Vehicle, ack_ok, free_udp_port
 from pymavlink import mavutil
 
-from asmc_link.config import load_config
+from asmc_link.common.config import load_config
 
 M = mavutil.mavlink
 GAINS = load_config("hover-short")["controller"]["asmc"]["channels"]  # the packaged defaults the vehicle flies

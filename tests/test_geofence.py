@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import fly, read_csv, statustexts
 
-from asmc_link.autopilot import FlightState
+from asmc_link.common.protocol import FlightState
 
 pytestmark = pytest.mark.faults
 

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from conftest import fly, free_udp_port, read_stats
 
-from asmc_link.binlog import read_binlog
-from asmc_link.config import dump_config, load_config
-from gcs.telemetry import flight_metrics, join_logs
+from asmc_link.common.binlog import read_binlog
+from asmc_link.common.config import dump_config, load_config
+from gcs.analysis.telemetry import flight_metrics, join_logs
 from sitl.faults import HilFaultConfig, HilFaults
 
 pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
@@ -105,7 +105,7 @@ def _start_realtime_pair(tmp_path: Path, duration_s: float, overrides: list[str]
     cfg_path = tmp_path / "config.yaml"
     dump_config(cfg, cfg_path)
     ctrl_log = tmp_path / "controller.log"
-    ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.controller", "--config", str(cfg_path),
+    ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.onboard", "--config", str(cfg_path),
                              "--log", str(tmp_path / "onboard.bin")], stderr=open(ctrl_log, "w"))
     deadline = time.monotonic() + 30
     while "asmc-controller:" not in ctrl_log.read_text():  # listening
@@ -193,7 +193,7 @@ def test_a_silent_controller_gets_its_motors_stopped_and_they_restart_when_it_an
 @pytest.mark.parametrize("key,value", [("faults.hil.loss", 1.5), ("faults.hil.jitter_ms", -1.0),
                                        ("run.actuator_timeout_s", 0.0)])
 def test_out_of_range_fault_settings_are_config_errors(key, value):
-    from asmc_link.config import ConfigError
+    from asmc_link.common.config import ConfigError
 
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         load_config("hover-short", overrides=[f"{key}={value}"])

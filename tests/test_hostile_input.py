@@ -36,9 +36,9 @@ import pytest
 import zenoh
 from pymavlink.generator.mavcrc import x25crc
 
-from asmc_link import bus
-from asmc_link.mavio import RxStats, mavlink, new_mav, pack, parse_datagram
-from asmc_link.mavio import kernel_drops as mavio_kernel_drops
+from asmc_link.common import bus
+from asmc_link.common.mavio import RxStats, mavlink, new_mav, pack, parse_datagram
+from asmc_link.common.mavio import kernel_drops as mavio_kernel_drops
 from gcs.testkit import FLOOD_READ_PARAM, FLOOD_SET_PARAM, GcsTap, send_paced, setpoint_param_flood
 
 pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite

@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 from test_process_faults import mavlogdump
 
-from asmc_link.binlog import BinLogWriter, binlog_info, read_binlog
-from asmc_link.mavio import mavlink, new_mav, pack
-from gcs.record import RawTlogWriter
-from gcs.recorder import FLUSH_VEHICLE_MS, TlogWriter, attitude_time_ms
+from asmc_link.common.binlog import BinLogWriter, binlog_info, read_binlog
+from asmc_link.common.mavio import mavlink, new_mav, pack
+from gcs.station.record import RawTlogWriter
+from gcs.station.recorder import FLUSH_VEHICLE_MS, TlogWriter, attitude_time_ms
 
 pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
 
@@ -37,7 +37,7 @@ def test_binlog_reader_drops_a_cut_last_record_and_says_so(tmp_path):
     assert len(cols["t_s"]) == 45 and cols["x"][-1] == 44.0
     info = binlog_info(path)
     assert info == {"rows": 45, "columns": 2, "partial_bytes": 11, "t_first_s": 0.0, "t_last_s": 44 * 0.005}
-    out = subprocess.run([sys.executable, "-m", "asmc_link.binlog", str(path)], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "asmc_link.common.binlog", str(path)], capture_output=True, text=True)
     assert out.returncode == 0 and json.loads(out.stdout)["rows"] == 45
 
 
@@ -47,7 +47,7 @@ def test_binlog_reader_names_an_empty_or_foreign_file(tmp_path):
     for name, word in (("empty.bin", "empty"), ("other.bin", "not an asmc-link binary log")):
         with pytest.raises(ValueError, match=word):
             binlog_info(tmp_path / name)
-    out = subprocess.run([sys.executable, "-m", "asmc_link.binlog", str(tmp_path / "empty.bin")],
+    out = subprocess.run([sys.executable, "-m", "asmc_link.common.binlog", str(tmp_path / "empty.bin")],
                          capture_output=True, text=True)
     assert out.returncode == 1 and "empty" in out.stdout
 

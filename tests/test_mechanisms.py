@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from conftest import fly, read_csv
 
-from asmc_link.config import load_config
-from asmc_link.scenario import ReferenceSchedule
+from asmc_link.common.config import load_config
+from asmc_link.common.scenario import ReferenceSchedule
 
 SCHEDULE = ReferenceSchedule.from_config(load_config("paper-study"))
 

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from asmc_link.metrics import compute_metrics, paper_table4, wrap_pi
+from gcs.analysis.metrics import compute_metrics, paper_table4, wrap_pi
 
 DT = 0.01
 T = np.arange(1000) * DT  # 10 s

@@ -11,8 +11,8 @@ import pytest
 import yaml
 
 import asmc_link
-from asmc_link.mixer import Mixer
-from asmc_link.vehicle import VehicleParams
+from asmc_link.common.vehicle import VehicleParams
+from asmc_link.onboard.mixer import Mixer
 
 _DEFAULTS = yaml.safe_load((Path(asmc_link.__file__).parent / "data" / "defaults.yaml").read_text())
 

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import pytest
 
-from asmc_link import config as cfgmod
-from asmc_link.config import load_config
-from gcs.sim import vehicle_configs
+from asmc_link.common import config as cfgmod
+from asmc_link.common.config import load_config
+from gcs.session.sim import vehicle_configs
 
 ROUTER_PORT = 7447
 STEP_TIMEOUT_S = 15.0
@@ -171,7 +171,7 @@ def test_gcs_flies_a_vehicle_on_another_host_through_two_routers(two_hosts):
     name = cfgmod.instance_ports(vc)["name"]
     conf = h.workdir / "vehicle.yaml"
     cfgmod.dump_config(vc, conf, header=f"{name} on {h.veh_ns}")
-    h.spawn(h.veh_ns, "controller", "asmc_link.controller", "--config", str(conf))
+    h.spawn(h.veh_ns, "controller", "asmc_link.onboard", "--config", str(conf))
     h.spawn(h.veh_ns, "bridge", "asmc_link.bridge", "--config", str(conf))
     h.spawn(h.veh_ns, "sitl", "sitl", "--config", str(conf), "--duration", "inf", "--bus")
 

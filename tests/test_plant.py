@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from asmc_link.vehicle import VehicleParams
+from asmc_link.common.vehicle import VehicleParams
 from sitl.disturbances import Disturbance, DisturbanceConfig
 from sitl.plant import Plant, derivative, euler_from_quat, quat_from_euler
 

@@ -25,10 +25,10 @@ from pathlib import Path
 import pytest
 from conftest import free_udp_port, port_overrides, read_stats
 
-from asmc_link.autopilot import LOG_COLUMNS
-from asmc_link.binlog import binlog_info
-from asmc_link.mavio import mavlink as M
-from asmc_link.mavio import new_mav, pack
+from asmc_link.common.binlog import binlog_info
+from asmc_link.common.mavio import mavlink as M
+from asmc_link.common.mavio import new_mav, pack
+from asmc_link.onboard.autopilot import LOG_COLUMNS
 from gcs.testkit import free_tcp_port, start_fleet, wait_until
 from sitl.sim import TRUTH_COLUMNS
 
@@ -59,7 +59,7 @@ def _ppid(pid: int) -> int | None:
 def child_processes(pid: int) -> list[tuple[int, str, str]]:
     """(pid, role, command line) of a ground-station process's children (controller, simulator, bridge),
     from /proc."""
-    roles = {"asmc_link.controller": "controller", "sitl": "simulator", "asmc_link.bridge": "bridge"}
+    roles = {"asmc_link.onboard": "controller", "sitl": "simulator", "asmc_link.bridge": "bridge"}
     out = []
     for d in Path("/proc").iterdir():
         if not d.name.isdigit() or _ppid(int(d.name)) != pid:
@@ -351,8 +351,8 @@ def test_sim_reports_a_killed_bridge_and_stops_the_rest(tmp_path):
 def test_sim_respawn_starts_a_killed_bridge_again(tmp_path):
     """`asmc-gcs sim --respawn` supervises: a bridge killed by SIGKILL is started again and the vehicle comes
     back on the bus; Ctrl-C then ends the session with status 0."""
-    from asmc_link.config import load_config
-    from gcs.client import GroundStation
+    from asmc_link.common.config import load_config
+    from gcs.station.client import GroundStation
 
     proc, ready = _start_sim_cli(tmp_path, "--respawn")
     try:
@@ -439,7 +439,7 @@ def test_restarted_controller_takes_the_vehicle_back_from_a_running_simulator(tm
 def test_restarted_controller_resyncs_a_lockstep_simulator(tmp_path):
     """Lockstep: kill -9 of the controller mid-flight leaves the simulator resending the step it waits on;
     a new controller on the same port takes the stream from there and the flight runs to its end."""
-    from asmc_link.config import dump_config, load_config
+    from asmc_link.common.config import dump_config, load_config
 
     cfg = load_config("hover-short", overrides=[f"links.hil_port={free_udp_port()}",
                                                 f"links.gcs_port={free_udp_port()}",
@@ -448,7 +448,7 @@ def test_restarted_controller_resyncs_a_lockstep_simulator(tmp_path):
     dump_config(cfg, conf)
 
     def controller(log: str) -> subprocess.Popen:
-        return subprocess.Popen([sys.executable, "-m", "asmc_link.controller", "--config", str(conf), "--log",
+        return subprocess.Popen([sys.executable, "-m", "asmc_link.onboard", "--config", str(conf), "--log",
                                  str(tmp_path / log)], stderr=open(tmp_path / "controller.log", "a"))
 
     ctrl = controller("onboard.bin")
@@ -485,8 +485,9 @@ def test_a_fresh_controller_runs_the_step_the_simulator_waits_on(tmp_path):
     still run step k when that comes, or both sides wait on each other."""
     import socket
 
-    from asmc_link.hil_link import SIM_COMPONENT_ID, HilLink
-    from asmc_link.mavio import new_mav, pack
+    from asmc_link.common.mavio import new_mav, pack
+    from asmc_link.common.protocol import SIM_COMPONENT_ID
+    from asmc_link.onboard.hil_link import HilLink
 
     link = HilLink("127.0.0.1", 0, 1, lockstep=True)
     link.expect_step_us(5000)
@@ -552,8 +553,8 @@ def test_the_controllers_stop_is_not_swallowed_by_the_datagram_parser():
     was an Exception, a signal landing there was counted as a bad frame and the controller ran on after the
     ground station had stopped the others (an orphan seen in CI). Here a real timer signal fires in the middle
     of parsing long datagrams, with the controller's own handler: the stop must come out."""
-    from asmc_link import controller
-    from asmc_link.mavio import RxStats, parse_datagram
+    from asmc_link.common.mavio import RxStats, parse_datagram
+    from asmc_link.onboard import controller
 
     tx = new_mav(1, M.MAV_COMP_ID_IMU)
     frame = pack(tx, tx.hil_sensor_encode(0, 0, 0, -9.81, 0, 0, 0, 0.2, 0, 0.4, 1013.25, 0, 0, 20, 0b111111111, 0))

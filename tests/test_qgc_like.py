@@ -52,8 +52,8 @@ import time
 from conftest import SYSID, Gcs, ack_ok
 from pymavlink import mavutil
 
-from asmc_link.gcs_link import quaternion_to_euler
-from asmc_link.mavio import MAVLINK_MSG_ID_PROTOCOL_VERSION, register_protocol_version
+from asmc_link.common.mavio import MAVLINK_MSG_ID_PROTOCOL_VERSION, register_protocol_version
+from asmc_link.onboard.gcs_link import quaternion_to_euler
 
 M = mavutil.mavlink
 COMP = 1  # MAV_COMP_ID_AUTOPILOT1: QGC's default component, from the first HEARTBEAT

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from asmc_link.config import list_scenarios, load_config, plant_params, vehicle_params
-from asmc_link.control.base import Reference
-from asmc_link.scenario import ReferenceSchedule, Schedule
+from asmc_link.common.config import list_scenarios, load_config, plant_params, vehicle_params
+from asmc_link.common.scenario import ReferenceSchedule, Schedule
+from asmc_link.onboard.control.base import Reference
 
 SHIPPED = ["altitude-steps", "hover-push", "hover-short", "paper-study", "paper-study-yaw07"]
 

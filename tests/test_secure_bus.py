@@ -22,8 +22,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from asmc_link import bus
-from gcs import router as grouter
+from asmc_link.common import bus
+from gcs.station import router as grouter
 from gcs.testkit import free_tcp_port
 
 pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
@@ -38,7 +38,7 @@ CLIENTS = ("mambo1", "mambo2", "gcs", "gcs-ro")
 
 @pytest.fixture(scope="module")
 def certs(tmp_path_factory) -> dict[str, str]:
-    from gcs.certs import make_certs
+    from gcs.station.certs import make_certs
 
     return make_certs(tmp_path_factory.mktemp("certs"), CLIENTS)
 
@@ -291,10 +291,10 @@ def test_acl_a_vehicle_publishes_and_serves_only_its_own_keys(acl_router, certs)
 def test_acl_read_only_gs_sees_a_real_vehicle_but_cannot_command_it(acl_router, certs, tmp_path):
     """A real vehicle (simulator with ground truth, controller, bridge) on the locked-down bus: the read-only
     ground station gets state and truth, its command and param set are denied, the full one commands."""
-    from asmc_link import config as cfgmod
-    from asmc_link.config import load_config
-    from gcs.client import CommandTimeout, GcsError, GroundStation
-    from gcs.sim import Fleet, vehicle_configs
+    from asmc_link.common import config as cfgmod
+    from asmc_link.common.config import load_config
+    from gcs.session.sim import Fleet, vehicle_configs
+    from gcs.station.client import CommandTimeout, GcsError, GroundStation
     from gcs.testkit import _distinct_udp_ports
 
     ep = acl_router.endpoint
@@ -391,7 +391,7 @@ def test_acl_translation_shape():
 # ---- client config keys -----------------------------------------------------------------------------------
 
 def test_zenoh_config_keys_translate_to_zenoh_tls_and_usrpwd(certs, tmp_path):
-    from asmc_link.config import load_config
+    from asmc_link.common.config import load_config
 
     pw = tmp_path / "pw"
     pw.write_text("s3cret\n")
@@ -448,7 +448,7 @@ def _addr(hexaddr: str, v6: bool) -> str:
 
 
 def test_defaults_bind_only_loopback(certs):
-    from asmc_link.config import load_config
+    from asmc_link.common.config import load_config
     from gcs.testkit import start_fleet
 
     # the router's default endpoints, plain and TLS

@@ -20,12 +20,13 @@ import pytest
 from conftest import fly, free_udp_port, read_csv, read_stats, statustexts
 from pymavlink import mavutil
 
-from asmc_link.autopilot import Autopilot, FlightState
-from asmc_link.config import ConfigError, dump_config, load_config
-from asmc_link.health import ALL, BARO, SONAR, SensorHealth
-from asmc_link.hil_link import HilLink
-from asmc_link.mavio import mavlink, new_mav
-from gcs.inprocess import to_step
+from asmc_link.common.config import ConfigError, dump_config, load_config
+from asmc_link.common.mavio import mavlink, new_mav
+from asmc_link.common.protocol import FlightState
+from asmc_link.onboard.autopilot import Autopilot
+from asmc_link.onboard.health import ALL, BARO, SONAR, SensorHealth
+from asmc_link.onboard.hil_link import HilLink
+from gcs.session.inprocess import to_step
 from sitl.sensor_faults import MISSING_BITS, SONAR_UNKNOWN_M, SensorFault, SensorFaults
 from sitl.sensors import pressure_to_altitude_m
 from sitl.sim import SensorSample, Simulator
@@ -442,7 +443,7 @@ def test_total_loss_of_sensor_datagrams_in_real_time_cuts_the_motors(tmp_path):
     cfg_path = tmp_path / "config.yaml"
     dump_config(cfg, cfg_path)
     gcs_conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs}", source_system=250)
-    ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.controller", "--config", str(cfg_path)],
+    ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.onboard", "--config", str(cfg_path)],
                             stderr=open(tmp_path / "controller.log", "w"))
     sim = None
     try:

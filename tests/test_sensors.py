@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from asmc_link.vehicle import VehicleParams
+from asmc_link.common.vehicle import VehicleParams
 from sitl.plant import Plant, ned_to_body
 from sitl.sensors import (
     Baro,
@@ -248,7 +248,7 @@ def test_flow_draws_do_not_depend_on_validity():
 
 
 def _sim_cfg(**run):
-    from asmc_link.config import load_config
+    from asmc_link.common.config import load_config
 
     cfg = load_config("hover-short")
     cfg["run"].update(run)
@@ -288,8 +288,8 @@ def test_simulator_flow_has_its_own_seed_child_and_rate():
 def test_flow_reaches_the_controller_as_optical_flow_before_hil_sensor():
     import socket
 
-    from asmc_link.hil_link import HilLink
-    from asmc_link.mavio import mavlink, new_mav
+    from asmc_link.common.mavio import mavlink, new_mav
+    from asmc_link.onboard.hil_link import HilLink
     from sitl.sim import SensorSample, Simulator
 
     sim = Simulator(_sim_cfg())

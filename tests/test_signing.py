@@ -24,10 +24,10 @@ from pymavlink import mavutil
 from test_bridge import Procs, free_tcp_port, vehicle_args, wait_vehicle, zcfg
 from test_gcs_link import SYSID, Gcs, Vehicle
 
-from asmc_link.config import ConfigError, load_config
-from asmc_link.mavio import RxStats, new_mav, pack, parse_datagram
-from asmc_link.signing import Signing, key_from_config, wall_timestamp
-from gcs.client import GroundStation
+from asmc_link.common.config import ConfigError, load_config
+from asmc_link.common.mavio import RxStats, new_mav, pack, parse_datagram
+from asmc_link.common.signing import Signing, key_from_config, wall_timestamp
+from gcs.station.client import GroundStation
 
 pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-injection suite
 
@@ -295,7 +295,7 @@ def test_env_key_and_allow_listed_unsigned_heartbeat(signed_vehicle, monkeypatch
     assert stats["signing_rejected_unsigned"] == 1 and stats["signing_rejected"] == 1, stats
 
 
-@pytest.mark.parametrize("prog", ["asmc_link.controller", "asmc_link.bridge"])
+@pytest.mark.parametrize("prog", ["asmc_link.onboard", "asmc_link.bridge"])
 def test_bad_key_exits_2_with_one_line(tmp_path, prog):
     ports = [f"links.hil_port={free_udp_port()}", f"links.api_port={free_udp_port()}",
              f"links.gcs_port={free_udp_port()}"]
@@ -333,7 +333,7 @@ def test_bridge_with_key_commands_and_rejects_spoofed_vehicle_frames(tmp_path, m
     spoof = Radio(("127.0.0.1", api_port), sysid=SYSID, compid=1)
     wrong = Radio(("127.0.0.1", api_port), sysid=SYSID, compid=1, key=hashlib.sha256(b"other").digest())
     try:
-        procs.start("controller", "-m", "asmc_link.controller", *common)
+        procs.start("controller", "-m", "asmc_link.onboard", *common)
         procs.start("sitl", "-m", "sitl", *common, "--duration", "inf")
         procs.start("bridge", "-m", "asmc_link.bridge", *common, "--set", "links.signing_key_file=''",
                     "--set", f"zenoh.connect=['{endpoint}']")

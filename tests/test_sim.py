@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 
-from asmc_link.config import load_config
-from asmc_link.mavio import RxStats, new_mav, parse_datagram
+from asmc_link.common.config import load_config
+from asmc_link.common.mavio import RxStats, new_mav, parse_datagram
 from sitl.sim import Simulator
 
 
@@ -43,8 +43,8 @@ def test_same_seed_same_world_other_seed_other_noise():
 def test_a_disarmed_vehicle_stays_on_the_ground_in_its_own_estimate():
     """Sonar below its minimum range, baro noise and 1 % sonar outliers for a minute on the ground: the landed
     constraint keeps the altitude estimate at 0 (it once wandered to 0.75 m and took off from there)."""
-    from asmc_link.autopilot import Autopilot
-    from gcs.inprocess import to_step
+    from asmc_link.onboard.autopilot import Autopilot
+    from gcs.session.inprocess import to_step
 
     for seed in (1, 6):
         cfg = load_config("hover-short", overrides=["run.autostart=false", f"run.seed={seed}"])

@@ -1,0 +1,102 @@
+"""Fixed-column binary time-series logs, cheap enough for the 200 Hz loop.
+
+Format: one ASCII header line `ASMCLOG1 <json list of column names>\\n`, then little-endian float64 records of
+exactly that many columns. Rows are buffered and written at least every `flush_rows` rows; the controller and
+the simulator set it from `run.log_flush_ms` (100 ms) of *simulated* time at the control rate (20 rows), so a
+`kill -9` loses at most 100 ms of flight, in lockstep as in real time (in lockstep that is a few ms of wall
+time). A partial trailing record (killed mid-write) is ignored by the reader; `binlog_info` says how many
+whole rows there are, the last `t_s` and how many bytes of a cut record were dropped.
+Formatting floats as CSV text in the loop would cost more than the whole control law; `gcs` turns these logs
+into `telemetry.csv` after the flight.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+
+MAGIC = b"ASMCLOG1 "
+
+
+class BinLogWriter:
+    """Append rows of floats; `write_row` costs about a microsecond."""
+
+    def __init__(self, path: str | Path, columns: list[str], flush_rows: int = 20):
+        self.columns = list(columns)
+        self._struct = struct.Struct(f"<{len(self.columns)}d")
+        self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
+        self._file.write(MAGIC + json.dumps(self.columns).encode() + b"\n")
+        self._file.flush()
+        self._buf: list[bytes] = []
+        self._flush_rows = max(1, int(flush_rows))
+        self.rows = 0
+
+    def write_row(self, row) -> None:
+        self._buf.append(self._struct.pack(*row))
+        self.rows += 1
+        if len(self._buf) >= self._flush_rows:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._buf and not self._file.closed:
+            self._file.write(b"".join(self._buf))
+            self._file.flush()
+            self._buf.clear()
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self.flush()
+            self._file.close()
+
+
+def _parse(path: str | Path) -> tuple[list[str], np.ndarray, int]:
+    """(columns, rows x columns array, bytes of a cut last record that were dropped)."""
+    data = Path(path).read_bytes()
+    nl = data.find(b"\n")
+    if not data.startswith(MAGIC) or nl < 0:
+        what = "empty" if not data else "not an asmc-link binary log"
+        raise ValueError(f"{path}: {what} (expected a header line {MAGIC!r}...)")
+    columns = json.loads(data[len(MAGIC):nl].decode())
+    body = data[nl + 1:]
+    width = 8 * len(columns)
+    partial = len(body) % width
+    arr = np.frombuffer(body[:len(body) - partial], dtype="<f8").reshape(-1, len(columns))
+    return columns, arr, partial
+
+
+def read_binlog(path: str | Path) -> dict[str, np.ndarray]:
+    """Columns by name; a truncated last record (the writer was killed mid-write) is dropped."""
+    columns, arr, _ = _parse(path)
+    return {name: arr[:, i].copy() for i, name in enumerate(columns)}
+
+
+def binlog_info(path: str | Path) -> dict:
+    """What a log holds, for a run's outcome.json and for checking a log cut by a kill: ``rows`` (whole
+    records), ``columns``, ``partial_bytes`` (of a cut last record, dropped), ``t_first_s`` / ``t_last_s``
+    (None without rows or without a ``t_s`` column)."""
+    columns, arr, partial = _parse(path)
+    t = arr[:, columns.index("t_s")] if "t_s" in columns and len(arr) else None
+    return {"rows": int(arr.shape[0]), "columns": len(columns), "partial_bytes": int(partial),
+            "t_first_s": None if t is None else float(t[0]), "t_last_s": None if t is None else float(t[-1])}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m asmc_link.common.binlog FILE...`: one JSON line per log (rows, last t_s, cut bytes); status 1 if
+    one is unreadable."""
+    import sys
+
+    status = 0
+    for path in (sys.argv[1:] if argv is None else argv):
+        try:
+            print(json.dumps({"path": str(path), **binlog_info(path)}))
+        except (OSError, ValueError) as e:
+            print(json.dumps({"path": str(path), "error": str(e)}))
+            status = 1
+    return status
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

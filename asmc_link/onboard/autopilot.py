@@ -1,0 +1,417 @@
+"""The onboard autopilot without its sockets: estimator -> reference -> controller -> mixer, and the flight
+states around them. One `tick` per sensor step; everything here is deterministic given the sensor stream.
+
+Flight states (MAVLink system status in brackets):
+    DISARMED [STANDBY]  motors stopped
+    ARMED    [ACTIVE]   on the ground, motors at idle, control law held at its initial state
+    TAKEOFF  [ACTIVE]   climbing to the takeoff altitude along a ramp
+    FLYING   [ACTIVE]   holding the setpoint (altitude and attitude)
+    MISSION  [ACTIVE]   flying the loaded scenario's reference schedule (MAV_CMD_MISSION_START)
+    LANDING  [ACTIVE]   descending along a ramp; disarms on touchdown
+    FAILSAFE [CRITICAL] landing because of a failsafe; disarms on touchdown
+
+Sensor-loss failsafe (controller.failsafe.sensor_timeout_s / sensor_action, parameters FS_SNS_TIMEOUT /
+FS_SNS_ACTION): `health.SensorHealth` tracks, per sensor, the vehicle time of the last sample the estimator
+could use. In the air, no usable IMU sample (gyro and accelerometer) for the timeout, or neither sonar nor
+baro (no altitude sensor), trips it once per flight: `cut` stops the motors at once (disarm); `land` without
+the altitude sensors is the closed-loop failsafe landing on the inertial estimate (with a time backstop: motors
+off after the ramp's time plus ALT_LOSS_EXTRA_S), and without the IMU, which nothing can replace, an open-loop
+level descent: all four motors at OPEN_LOOP_THRUST of the nominal hover thrust for the time a fall from the last
+estimated altitude takes at that thrust, plus OPEN_LOOP_SETTLE_S, then motors off. Sensor lost/back transitions
+are events (STATUSTEXT), reported in the air only (sonar and flow not below QUIET_ALT_M: below their range).
+
+The state's number is the HEARTBEAT custom_mode (and MAV_CMD_DO_SET_MODE's custom mode). Commands arrive through
+the GCS link, which asks `deny_<command>` first: None means allowed, a string is the reason for a denial, and
+then nothing changes. The command methods themselves only act.
+"""
+
+from __future__ import annotations
+
+import math
+
+from asmc_link.common import config as cfgmod
+from asmc_link.common.protocol import FlightState
+from asmc_link.common.scenario import ReferenceSchedule
+from asmc_link.onboard.control.base import ControlOutput, Estimate, Reference
+from asmc_link.onboard.control.factory import make_controller
+from asmc_link.onboard.estimation.estimator import Estimator
+from asmc_link.onboard.health import ALL as REPORT_ALL
+from asmc_link.onboard.health import BARO, FLOW, IMU, SONAR, SensorHealth
+from asmc_link.onboard.hil_link import SensorStep
+from asmc_link.onboard.mixer import Mixer
+
+ON_GROUND = (FlightState.DISARMED, FlightState.ARMED)  # the estimator may assume altitude 0
+AIRBORNE = (FlightState.TAKEOFF, FlightState.FLYING, FlightState.MISSION, FlightState.LANDING,
+            FlightState.FAILSAFE)
+
+LOG_COLUMNS = (
+    ["t_s", "state"]
+    + [f"ref_{c}" for c in ("z_m", "phi_rad", "theta_rad", "psi_rad")]
+    + ["est_z_m", "est_vz_m_s", "est_phi_rad", "est_theta_rad", "est_psi_rad", "est_p_rad_s", "est_q_rad_s",
+       "est_r_rad_s"]
+    + [f"{q}_{c}" for q in ("u", "usat", "du", "delta1", "delta2", "s", "gain") for c in ("z", "phi", "theta", "psi")]
+    + ["w1_rad_s", "w2_rad_s", "w3_rad_s", "w4_rad_s"]
+)
+
+ZERO4 = (0.0, 0.0, 0.0, 0.0)
+IDLE_OUTPUT = ControlOutput(ZERO4, ZERO4, ZERO4, ZERO4, ZERO4, ZERO4, ZERO4)
+
+CLIMB_RATE_M_S = 0.5
+DESCENT_RATE_M_S = 0.4
+TOUCHDOWN_ALT_M = 0.04
+TOUCHDOWN_HOLD_S = 0.5
+LAND_FLOOR_M = -0.2  # the landing ramp ends below the ground, so the vehicle is pressed onto it
+LAND_FLOOR_MAX_ALT_M = 0.3  # ramp at the floor and the estimate below this: landed (the estimate is poor
+                            # within the sonar's minimum range, so it cannot be asked for a clean zero)
+OPEN_LOOP_THRUST = 0.9  # IMU lost, action land: this fraction of the nominal hover thrust, level, open loop
+OPEN_LOOP_SETTLE_S = 0.5  # ... for the fall time at that thrust plus this, then motors off
+ALT_LOSS_EXTRA_S = 2.0  # altitude sensors lost, action land: motors off at the latest this long after the ramp
+HIL_SILENCE_MIN_S = 0.5  # no sensor datagram at all: at least this long (wall), so that a scheduling stall of a
+                         # loaded machine is not taken for a dead simulator
+MAX_COAST_STEPS = 20  # a gap of up to this many lost sensor steps (real time) is integrated on the held IMU
+                      # sample; a longer one is a stall or a restart and is not bridged
+QUIET_ALT_M = 0.15  # below this estimated altitude sonar and flow losses are expected (their minimum range)
+REPORT_LOW = REPORT_ALL & ~((1 << SONAR) | (1 << FLOW))
+
+
+class Autopilot:
+    def __init__(self, cfg: dict):
+        self.cfg = cfg
+        self.nominal = cfgmod.vehicle_params(cfg)
+        self.dt_s = 1.0 / float(cfg["run"]["control_rate_hz"])
+        self._step_us = 1e6 * self.dt_s
+        self._last_us: int | None = None
+        self.coasted_steps = 0  # lost sensor steps (real time) the estimator predicted through
+        self.estimator = Estimator.from_config(cfg)
+        self.controller = make_controller(cfg["controller"], self.nominal)
+        self.mixer = Mixer(self.nominal)
+        self.schedule = ReferenceSchedule.from_config(cfg)
+        self.state = FlightState.DISARMED
+        self.t_s = 0.0
+        self.est: Estimate | None = None
+        self.out: ControlOutput = IDLE_OUTPUT
+        self.ref: Reference = self._hold_ref(0.0, 0.0, 0.0, 0.0)
+        self.w = ZERO4
+        self.motors_norm = ZERO4
+        self.mission_t0_s = 0.0
+        self.mission_done = False
+        self.takeoff_alt_m = 0.0
+        self._ramp_z = 0.0
+        self._touchdown_s = 0.0
+        self.setpoint = (0.0, 0.0, 0.0, 0.0)  # altitude_m, roll, pitch, yaw
+        self.events: list[str] = []  # status texts for the GCS link to send
+        self.known_landed = True  # False after a disarm in flight, until the estimate says landed
+        self.autostart = bool(cfg["run"]["autostart"])
+        limits = cfg.get("controller", {}).get("limits", {})
+        self.climb_rate_m_s = float(limits.get("climb_rate_m_s", CLIMB_RATE_M_S))
+        self.descent_rate_m_s = float(limits.get("descent_rate_m_s", DESCENT_RATE_M_S))
+        self._w_max = self.nominal.w_max_rad_s
+        self._wbar = 0.0
+        fs = cfg.get("controller", {}).get("failsafe", {})
+        self.sensor_timeout_s = float(fs.get("sensor_timeout_s", 0.2))
+        self.sensor_action = str(fs.get("sensor_action", "land"))
+        self.health = SensorHealth(self.sensor_timeout_s)
+        self._imu_fs = self._alt_fs = self._link_fs = False  # tripped this flight (cleared by arming)
+        self._motors_off_s: float | None = None  # failsafe landing: motors off at this vehicle time at the latest
+        self._open_loop = False  # IMU-loss landing: motors held at _w_open_loop
+        n = self.nominal
+        self._w_open_loop = math.sqrt(OPEN_LOOP_THRUST * n.mass_kg * n.g_m_s2 / (4.0 * n.kt_n_s2))
+
+    def set_sensor_failsafe(self, timeout_s: float, action: str) -> None:
+        """FS_SNS_TIMEOUT / FS_SNS_ACTION changed (the GCS link's parameters)."""
+        self.sensor_timeout_s = float(timeout_s)
+        self.sensor_action = action
+        self.health.timeout_s = float(timeout_s)
+
+    # ---- commands (the GCS link validates and answers; these only act) -------------------------------
+    @property
+    def armed(self) -> bool:
+        return self.state != FlightState.DISARMED
+
+    @property
+    def on_ground(self) -> bool:
+        """The estimate says landed (or there is no estimate yet)."""
+        est = self.est
+        return est is None or (est.z_m < 0.2 and abs(est.vz_m_s) < 0.5)
+
+    def deny_arm(self) -> str | None:
+        if self.est is None:
+            return "no sensor data yet"
+        if self.health.imu_lost:
+            return "IMU unhealthy"
+        if self.state == FlightState.DISARMED and not self.known_landed:
+            if not self.on_ground:  # disarmed in flight: wait until the estimate says it is down
+                return f"not on the ground ({self.est.z_m:.2f} m)"
+            self.known_landed = True
+        return None
+
+    def deny_disarm(self, force: bool = False) -> str | None:
+        if self.state in AIRBORNE and not force:
+            return "in flight (force: param2=21196)"
+        return None
+
+    def deny_takeoff(self) -> str | None:
+        st = self.state
+        if st == FlightState.DISARMED:
+            return "disarmed"
+        if st != FlightState.ARMED:
+            return f"already airborne ({st.name})"
+        if self.est is None:
+            return "no sensor data yet"
+        return None
+
+    def deny_land(self) -> str | None:
+        if self.state in (FlightState.DISARMED, FlightState.ARMED):
+            return "not flying"
+        return None
+
+    def deny_mission_start(self) -> str | None:
+        st = self.state
+        if st == FlightState.DISARMED:
+            return "disarmed"
+        if st in (FlightState.LANDING, FlightState.FAILSAFE):
+            return f"{st.name.lower()}"
+        return None
+
+    def deny_setpoint(self) -> str | None:
+        st = self.state
+        if st in (FlightState.TAKEOFF, FlightState.FLYING, FlightState.MISSION):
+            return None
+        return "not flying" if st in (FlightState.DISARMED, FlightState.ARMED) else st.name.lower()
+
+    def deny_hold(self) -> str | None:
+        return self.deny_setpoint()
+
+    def arm(self) -> None:
+        self.state = FlightState.ARMED
+        self.controller.reset()
+        self.health.restart(self.t_s)
+        self._imu_fs = self._alt_fs = self._link_fs = self._open_loop = False
+        self._motors_off_s = None
+        self.events.append("Armed")
+
+    def disarm(self, landed: bool = False) -> None:
+        """Motors off; `landed`: on touchdown (otherwise a disarm from a flying state was forced in flight)."""
+        if self.state in AIRBORNE and not landed:
+            self.known_landed = False
+        self.state = FlightState.DISARMED
+        self.events.append("Disarmed")
+
+    def takeoff(self, altitude_m: float) -> None:
+        z = self.est.z_m if self.est else 0.0
+        self.takeoff_alt_m = altitude_m
+        self._ramp_z = z
+        yaw = self.est.psi_rad if self.est else 0.0
+        self.setpoint = (altitude_m, 0.0, 0.0, yaw)
+        self.state = FlightState.TAKEOFF
+        self.events.append(f"Takeoff to {altitude_m:.2f} m")
+
+    def land(self, failsafe: bool = False) -> None:
+        # the descent ramp starts where the vehicle is when that is above its reference (pushed up through a
+        # geofence, say): a ramp from the reference would cut the thrust and drop it
+        est = self.est
+        self._ramp_z = max(self.ref.z[0], est.z_m) if est is not None else self.ref.z[0]
+        self._touchdown_s = 0.0
+        self.state = FlightState.FAILSAFE if failsafe else FlightState.LANDING
+        self.events.append("Failsafe: landing" if failsafe else "Landing")
+
+    def set_setpoint(self, altitude_m: float, roll_rad: float, pitch_rad: float, yaw_rad: float) -> None:
+        self.setpoint = (altitude_m, roll_rad, pitch_rad, yaw_rad)
+        if self.state in (FlightState.MISSION, FlightState.TAKEOFF):
+            self.state = FlightState.FLYING
+
+    def hold(self) -> None:
+        """Hold the current reference (altitude and attitude) as the setpoint: TAKEOFF/MISSION -> FLYING."""
+        r = self.ref
+        self.setpoint = (r.z[0], r.phi[0], r.theta[0], r.psi[0])
+        if self.state != FlightState.FLYING:
+            self.state = FlightState.FLYING
+            self.events.append(f"Holding {r.z[0]:.2f} m")
+
+    def mission_start(self) -> None:
+        self.mission_t0_s = self.t_s
+        self.mission_done = False
+        if self.state == FlightState.ARMED:
+            self.controller.reset()
+        self.state = FlightState.MISSION
+        self.events.append(f"Mission start: {self.cfg['scenario']['name']}")
+
+    # ---- the 200 Hz step ----------------------------------------------------------------------------
+    @staticmethod
+    def _hold_ref(z: float, phi: float, theta: float, psi: float) -> Reference:
+        return Reference((z, 0.0, 0.0), (phi, 0.0, 0.0), (theta, 0.0, 0.0), (psi, 0.0, 0.0))
+
+    def _reference(self) -> Reference:
+        st = self.state
+        if st == FlightState.MISSION:
+            tm = self.t_s - self.mission_t0_s
+            if tm >= self.schedule.duration_s and not self.mission_done:
+                self.mission_done = True
+                self.events.append("Mission complete")
+            return self.schedule.at(tm)
+        sp = self.setpoint
+        if st == FlightState.TAKEOFF:
+            self._ramp_z = min(sp[0], self._ramp_z + self.climb_rate_m_s * self.dt_s)
+            if self._ramp_z >= sp[0] and abs(self.est.z_m - sp[0]) < 0.05:
+                self.state = FlightState.FLYING
+                self.events.append("Takeoff complete")
+            v = self.climb_rate_m_s if self._ramp_z < sp[0] else 0.0
+            return Reference((self._ramp_z, v, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (sp[3], 0.0, 0.0))
+        if st in (FlightState.LANDING, FlightState.FAILSAFE):
+            self._ramp_z = max(LAND_FLOOR_M, self._ramp_z - self.descent_rate_m_s * self.dt_s)
+            yaw = self.est.psi_rad if self.est else 0.0
+            return Reference((self._ramp_z, -self.descent_rate_m_s, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                             (yaw, 0.0, 0.0))
+        return self._hold_ref(*sp)
+
+    def _check_touchdown(self) -> None:
+        est = self.est
+        if est is None:
+            return
+        if self._ramp_z <= LAND_FLOOR_M and est.z_m < LAND_FLOOR_MAX_ALT_M:
+            self.events.append("Landed")
+            self.disarm(landed=True)
+            return
+        if est.z_m < TOUCHDOWN_ALT_M and abs(est.vz_m_s) < 0.2:
+            self._touchdown_s += self.dt_s
+            if self._touchdown_s >= TOUCHDOWN_HOLD_S:
+                self.events.append("Landed")
+                self.disarm(landed=True)
+        else:
+            self._touchdown_s = 0.0
+
+    def tick(self, step: SensorStep) -> tuple[float, float, float, float]:
+        """Run one control period on a sensor step; returns motor speeds / w_max."""
+        t = self.t_s = step.time_usec * 1e-6
+        estimator = self.estimator
+        att, alt = estimator.attitude, estimator.altitude
+        sonar, pressure, mag, flow = step.sonar, step.pressure_pa, step.mag, step.flow
+        # what the estimator makes of this tick's samples, from its counters (health monitor)
+        g0 = att.gyro_rejected
+        s0 = alt.sonar_used if sonar is not None else 0
+        b0 = alt.baro_used if pressure is not None else 0
+        m0 = att.mag_rejected + att.mag_gated if mag is not None else 0
+        f0 = att.flow_rejected + att.flow_invalid if flow is not None else 0
+        on_ground = self.state in ON_GROUND
+        last, self._last_us = self._last_us, step.time_usec
+        if last is not None:
+            # Real time loses steps: predict through the gap on this step's IMU sample (zero-order hold), so
+            # the estimate's time keeps up with the vehicle's. Lockstep never has a gap.
+            gap = int(round((step.time_usec - last) / self._step_us))
+            if 1 < gap <= MAX_COAST_STEPS:
+                self.coasted_steps += gap - 1
+                for _ in range(gap - 1):
+                    estimator.update(step.gyro, step.accel, None, None, None, None, on_ground)
+        est = estimator.update(step.gyro, step.accel, mag, pressure, sonar, flow, on_ground)
+        self.est = est
+        if self.autostart and self.state == FlightState.DISARMED:
+            self.autostart = False
+            self.arm()
+            self.mission_start()
+        st = self.state
+        airborne = st in AIRBORNE
+        health = self.health
+        hev = health.update(
+            t, att.gyro_rejected == g0 and att.accel_ok,
+            None if pressure is None else alt.baro_used != b0,
+            None if sonar is None else alt.sonar_used != s0,
+            None if mag is None else att.mag_rejected + att.mag_gated == m0,
+            None if flow is None else att.flow_rejected + att.flow_invalid == f0,
+            (REPORT_ALL if est.z_m >= QUIET_ALT_M else REPORT_LOW) if airborne else 0)
+        if hev is not None:
+            self.events.extend(hev)
+        if airborne and (health.n_lost or self._motors_off_s is not None):
+            lost = health.lost
+            if (lost[IMU] and not self._imu_fs) or (lost[SONAR] and lost[BARO] and not self._alt_fs):
+                self._sensor_failsafe()
+                st = self.state
+            elif self._motors_off_s is not None and t >= self._motors_off_s:
+                self.events.append("Failsafe: motors off")
+                self.disarm()
+                st = self.state
+        if self._open_loop and st in AIRBORNE:
+            wo = self._w_open_loop
+            w = (wo, wo, wo, wo)
+            self.ref = self._hold_ref(0.0, 0.0, 0.0, est.psi_rad)
+            self.out = IDLE_OUTPUT
+        elif st in AIRBORNE:
+            ref = self._reference()
+            self.ref = ref
+            out = self.controller.step(est, ref, self._wbar, self.dt_s)
+            self.out = out
+            w = self.mixer.motor_speeds(out.u_sat)
+            if st in (FlightState.LANDING, FlightState.FAILSAFE):
+                self._check_touchdown()
+        elif st == FlightState.ARMED:
+            self.ref = self._hold_ref(est.z_m, 0.0, 0.0, est.psi_rad)
+            self.out = IDLE_OUTPUT
+            wi = self.nominal.w_min_rad_s
+            w = (wi, wi, wi, wi)
+        else:
+            self.out = IDLE_OUTPUT
+            w = ZERO4
+        if self.state == FlightState.DISARMED:
+            w = ZERO4
+        self.w = w
+        self._wbar = w[0] - w[1] + w[2] - w[3]
+        inv = 1.0 / self._w_max
+        self.motors_norm = (w[0] * inv, w[1] * inv, w[2] * inv, w[3] * inv)
+        return self.motors_norm
+
+    # ---- sensor-loss failsafe -----------------------------------------------------------------------
+    def _sensor_failsafe(self) -> None:
+        """The IMU, or both altitude sensors, lost in the air (see the module docstring). Trips once per flight
+        and cause; an IMU loss during an altitude-loss landing still escalates."""
+        imu = self.health.imu_lost and not self._imu_fs
+        if imu:
+            self._imu_fs = True
+            what = "IMU invalid"
+        else:
+            self._alt_fs = True
+            what = "Altitude sensors lost"
+        if self.sensor_action == "cut":
+            self.events.append(f"{what}: failsafe cut")
+            self.disarm()
+            return
+        est = self.est
+        if imu:
+            a = (1.0 - OPEN_LOOP_THRUST) * self.nominal.g_m_s2
+            h0 = max(0.0, est.z_m) if est is not None else 0.0
+            v0 = est.vz_m_s if est is not None else 0.0
+            fall_s = (v0 + math.sqrt(max(0.0, v0 * v0 + 2.0 * a * h0))) / a
+            self._open_loop = True
+            self._motors_off_s = self.t_s + max(0.0, fall_s) + OPEN_LOOP_SETTLE_S
+            self.state = FlightState.FAILSAFE
+            self.events.append(f"{what}: failsafe land, open loop {self._motors_off_s - self.t_s:.1f} s")
+            return
+        self.events.append(f"{what}: failsafe land")
+        self.land(failsafe=True)
+        self._motors_off_s = self.t_s + (max(0.0, self._ramp_z) - LAND_FLOOR_M) / self.descent_rate_m_s \
+            + ALT_LOSS_EXTRA_S
+
+    def sensors_silent(self, silent_s: float, speed: float = 1.0) -> None:
+        """No HIL_SENSOR datagram at all for silent_s of wall time (the controller's idle path, real time only:
+        in lockstep the vehicle's time stands still); speed: the real-time factor (vehicle s per wall s). Trips
+        after sensor_timeout_s of vehicle time, and not before HIL_SILENCE_MIN_S of wall time. Nothing can be
+        commanded without steps, so: cut disarms at once; land puts the vehicle in the failsafe landing it flies
+        when (if) the sensors come back."""
+        if self._link_fs or self.state not in AIRBORNE or silent_s < HIL_SILENCE_MIN_S \
+                or silent_s * speed < self.sensor_timeout_s:
+            return
+        self._link_fs = True
+        what = f"No sensor data for {silent_s:.1f} s"
+        if self.sensor_action == "cut":
+            self.events.append(f"{what}: failsafe cut")
+            self.disarm()
+        else:
+            self.events.append(f"{what}: failsafe land")
+            self.land(failsafe=True)
+
+    def log_row(self) -> list[float]:
+        est, ref, out = self.est, self.ref, self.out
+        return [self.t_s, float(self.state), ref.z[0], ref.phi[0], ref.theta[0], ref.psi[0], *est,
+                *out.u, *out.u_sat, *out.du, *out.delta1, *out.delta2, *out.s, *out.gain, *self.w]
+
+
+def wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi

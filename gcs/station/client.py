@@ -1,0 +1,507 @@
+"""The ground station's Zenoh client: what the CLI, the recorder and the tests use to see and command vehicles.
+
+    with GroundStation(cfg["zenoh"]) as gs:
+        for v in gs.vehicles():                       # live bridges + their latest status
+            print(v["name"], v["flight_state"], v["heartbeat_age_s"])
+        att = gs.latest("mambo1", "attitude")          # the bridge's latest sample (late joiners get it at once)
+        sub = gs.subscribe("*", "attitude", print)      # Update(vehicle, topic, key, data, ...) per sample
+        gs.command("mambo1", "arm")                    # the vehicle's ACK, or CommandDenied / CommandTimeout ...
+        gs.wait_for("mambo1", "status", lambda s: s["armed"], timeout=3)
+        gs.param_set("mambo1", "ASMC_Z_LAM", 2.5)
+
+Zenoh callbacks only enqueue; one dispatcher thread of the client decodes and calls user callbacks (or puts
+into user queues), so a slow callback delays other subscriptions of this client but never the Zenoh session.
+
+Errors, all ``GcsError`` (``str(e)`` is a one-line reason for the CLI):
+``NoSuchVehicle`` (no live bridge under that name), ``VehicleNotConnected`` (the bridge has no frame from the
+vehicle yet), ``CommandTimeout`` (also a ``TimeoutError``; no ACK after the retries), ``CommandDenied``
+(``.result``, ``.result_name``, ``.reason``, ``.reply``), ``BadCommand`` (unknown name or bad arguments),
+``ParamRejected`` (the echo differs from the value set), ``WaitTimeout`` (a ``TimeoutError`` from ``wait_for``).
+"""
+
+from __future__ import annotations
+
+import queue
+import re
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, NoReturn
+
+import zenoh
+
+from asmc_link.common import bus
+
+_BAD_CHUNK = re.compile(r"[/*$?#\s]")
+
+
+SETTLE_S = 0.25  # a young session's view of the bus is settled after this long without change
+
+
+class GcsError(Exception):
+    """A ground-station request that failed; ``str(e)`` is one line."""
+
+
+class NoSuchVehicle(GcsError, LookupError):
+    pass
+
+
+class VehicleNotConnected(GcsError):
+    pass
+
+
+class CommandTimeout(GcsError, TimeoutError):
+    pass
+
+
+class BadCommand(GcsError, ValueError):
+    pass
+
+
+class WaitTimeout(GcsError, TimeoutError):
+    pass
+
+
+class CommandDenied(GcsError):
+    def __init__(self, message: str, reply: dict):
+        super().__init__(message)
+        self.reply = reply
+        self.result = reply.get("result")
+        self.result_name = reply.get("result_name")
+        self.reason = reply.get("reason")
+
+
+class ParamRejected(CommandDenied):
+    pass
+
+
+@dataclass
+class Update:
+    """One sample delivered to a subscription."""
+
+    vehicle: str
+    topic: str  # "attitude", ..., "event", "sim/truth"
+    key: str
+    data: Any  # the JSON payload (dict)
+    received_wall_s: float
+    from_query: bool = False  # the bridge's latest sample, fetched when the subscription started
+
+
+@dataclass
+class RawFrame:
+    vehicle: str
+    frame: bytes  # one MAVLink frame as the vehicle sent it
+    wall_us: int | None  # bridge wall time of reception, microseconds (the tlog record prefix)
+
+
+@dataclass(eq=False)
+class Subscription:
+    key: str
+    deliver: Callable[[Any], None]
+    raw: bool = False
+    _client: Any = None
+    _subs: list = field(default_factory=list)
+    _seen_live: set = field(default_factory=set)
+    closed: bool = False
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        if self._client is not None:
+            self._client._subscriptions.discard(self)
+
+    def __enter__(self) -> Subscription:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _check_chunk(what: str, name: str, wildcard_ok: bool = False) -> None:
+    if wildcard_ok and name in ("*", "**"):
+        return
+    if not name or _BAD_CHUNK.search(name):
+        raise BadCommand(f"bad {what} {name!r}: expected a plain name (no '/', '*', '$', '?', '#' or spaces)")
+
+
+class GroundStation:
+    """A Zenoh session on the asmc bus plus the helpers above. Use as a context manager."""
+
+    def __init__(self, zenoh_cfg: dict | None = None, *, mode: str | None = None,
+                 connect_timeout_s: float = 2.0, command_timeout_s: float | None = None):
+        if zenoh_cfg is None:
+            from asmc_link.common.config import load_config
+            zenoh_cfg = load_config()["zenoh"]
+        self.zenoh_cfg = zenoh_cfg
+        self.mode = mode
+        self.connect_timeout_s = connect_timeout_s
+        per_try = float(zenoh_cfg.get("command_timeout_s", 0.5))
+        retries = int(zenoh_cfg.get("command_retries", 3))
+        in_prog = float(zenoh_cfg.get("in_progress_timeout_s", 5.0))
+        # the bridge's worst case: every resend, a read before a set, IN_PROGRESS, plus margin
+        self.command_timeout_s = command_timeout_s or (2 * per_try * (retries + 1) + in_prog + 2.0)
+        self.session: zenoh.Session | None = None
+        self._inbox = bus.Inbox()
+        self._subscriptions: set[Subscription] = set()
+        self._thread: threading.Thread | None = None
+        self._opened_mono = 0.0
+
+    # ---- lifecycle -------------------------------------------------------------------------------------
+    def open(self) -> GroundStation:
+        if self.session is not None:
+            return self
+        self.session = bus.open_session(self.zenoh_cfg, self.mode)
+        self._opened_mono = time.monotonic()
+        self._thread = threading.Thread(target=self._dispatch, name="gcs-dispatch", daemon=True)
+        self._thread.start()
+        if self.zenoh_cfg.get("connect"):
+            bus.wait_connected(self.session, self.connect_timeout_s)
+        return self
+
+    def close(self) -> None:
+        if self.session is None:
+            return
+        for s in list(self._subscriptions):
+            s.close()
+        self._inbox.put(None, None)
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        try:
+            self.session.close()
+        except Exception:
+            pass
+        self.session = None
+
+    def __enter__(self) -> GroundStation:
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def _s(self) -> zenoh.Session:
+        if self.session is None:
+            raise GcsError("the ground station is not open (use it as a context manager or call open())")
+        return self.session
+
+    # ---- dispatching -----------------------------------------------------------------------------------
+    def _dispatch(self) -> None:
+        while True:
+            item = self._inbox.get()
+            if item is None:
+                continue
+            sub, obj = item
+            if sub is None:
+                return
+            if sub.closed:
+                continue
+            try:
+                self._deliver(sub, obj)
+            except Exception as e:  # a user callback's error is reported, never fatal to the client
+                print(f"asmc-gcs: subscription {sub.key}: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
+
+    def _deliver(self, sub: Subscription, obj: Any) -> None:
+        from_query = isinstance(obj, zenoh.Reply)
+        if from_query:
+            if obj.ok is None:
+                return
+            sample = obj.ok
+        else:
+            sample = obj
+        key = str(sample.key_expr)
+        if from_query:
+            if key in sub._seen_live:  # live data already newer than the bridge's latest
+                return
+        else:
+            sub._seen_live.add(key)
+        vehicle, rest = bus.split_key(key)
+        if sub.raw:
+            sub.deliver(RawFrame(vehicle, sample.payload.to_bytes(), bus.wall_us_from_attachment(sample.attachment)))
+            return
+        topic = rest[len("state/"):] if rest.startswith("state/") else rest
+        sub.deliver(Update(vehicle, topic, key, bus.decode(sample.payload), time.time(), from_query))
+
+    @staticmethod
+    def _target(target: Callable | queue.Queue | Any) -> Callable[[Any], None]:
+        if hasattr(target, "put") and not callable(target):
+            return target.put
+        if callable(target):
+            return target
+        raise TypeError("expected a callable or a queue")
+
+    # ---- reading ---------------------------------------------------------------------------------------
+    def _get(self, selector: str, *, payload: Any = None, timeout: float = 1.0) -> list[zenoh.Reply]:
+        kwargs: dict[str, Any] = {"timeout": timeout, "target": zenoh.QueryTarget.ALL,
+                                  "consolidation": zenoh.ConsolidationMode.NONE}
+        if payload is not None:
+            kwargs["payload"] = bus.encode(payload)
+            kwargs["encoding"] = bus.JSON
+        return list(self._s.get(selector, **kwargs))
+
+    def _young(self) -> bool:
+        return time.monotonic() - self._opened_mono < 1.0
+
+    def _alive_names(self, timeout: float) -> set[str]:
+        return {bus.split_key(r.ok.key_expr)[0] for r in
+                self._s.liveliness().get(bus.alive_key("*"), timeout=max(0.05, timeout)) if r.ok is not None}
+
+    def live_vehicles(self, timeout: float = 1.0) -> list[str]:
+        """Names of vehicles whose bridge liveliness token is up.
+
+        A fresh peer session meets the bridges one by one (gossip, then a direct link each) and sees a token
+        only once that link is up, so while the session is young this waits until neither the peers nor the
+        names changed for SETTLE_S (within `timeout`); an old session answers from one query."""
+        end = time.monotonic() + timeout
+        names = self._alive_names(timeout)
+        while not names and time.monotonic() < end:
+            time.sleep(0.05)
+            names = self._alive_names(0.2)
+        if not self._young():
+            return sorted(names)
+        peers = set(self._s.info.peers_zid())
+        stable_since = time.monotonic()
+        while time.monotonic() < end and time.monotonic() - stable_since < SETTLE_S:
+            time.sleep(0.03)
+            now_names = self._alive_names(0.1) | names
+            now_peers = set(self._s.info.peers_zid())
+            if now_names != names or now_peers != peers:
+                names, peers, stable_since = now_names, now_peers, time.monotonic()
+        return sorted(names)
+
+    def is_live(self, vehicle: str, timeout: float = 1.0) -> bool:
+        end = time.monotonic() + timeout
+        while True:
+            replies = list(self._s.liveliness().get(bus.alive_key(vehicle), timeout=max(0.05, timeout)))
+            if any(r.ok is not None for r in replies):
+                return True
+            if time.monotonic() >= end:
+                return False
+            time.sleep(0.05)
+
+    def vehicles(self, timeout: float = 1.0) -> list[dict]:
+        """Live vehicles: ``{name, alive, sysid, flight_state, armed, connected, heartbeat_age_s,
+        system_status, link, status}`` (``status`` = the full status sample, None if it did not come)."""
+        names = self.live_vehicles(timeout)
+        statuses: dict[str, dict] = {}
+        if names:
+            for r in self._get(bus.state_key("*", "status"), timeout=timeout):
+                if r.ok is not None:
+                    statuses[bus.split_key(r.ok.key_expr)[0]] = bus.decode(r.ok.payload)
+        out = []
+        for n in names:
+            st = statuses.get(n) or {}
+            out.append({"name": n, "alive": True, "sysid": st.get("sysid"), "flight_state": st.get("flight_state"),
+                        "armed": st.get("armed"), "connected": st.get("connected"),
+                        "heartbeat_age_s": st.get("heartbeat_age_s"), "system_status": st.get("system_status"),
+                        "link": st.get("link"), "status": st or None})
+        return out
+
+    def latest(self, vehicle: str, topic: str, timeout: float = 1.0) -> dict | None:
+        """The bridge's latest sample of a state topic (None when the bridge has none or does not answer)."""
+        _check_chunk("vehicle", vehicle)
+        _check_chunk("topic", topic)
+        end = time.monotonic() + timeout
+        while True:
+            for r in self._get(bus.state_key(vehicle, topic), timeout=max(0.05, end - time.monotonic())):
+                if r.ok is not None:
+                    return bus.decode(r.ok.payload)
+            if not self._young() or time.monotonic() >= end:
+                return None
+            time.sleep(0.05)
+
+    def latest_all(self, vehicle: str, timeout: float = 1.0) -> dict[str, dict]:
+        """Every state topic's latest sample of one vehicle: ``{topic: sample}``."""
+        _check_chunk("vehicle", vehicle)
+        out = {}
+        for r in self._get(f"{bus.vehicle_root(vehicle)}/state/**", timeout=timeout):
+            if r.ok is not None:
+                out[bus.split_key(r.ok.key_expr)[1].removeprefix("state/")] = bus.decode(r.ok.payload)
+        return out
+
+    def latest_fleet(self, timeout: float = 1.0) -> dict[str, dict[str, dict]]:
+        """Every live vehicle's latest state in one query: ``{vehicle: {topic: sample}}``."""
+        out: dict[str, dict[str, dict]] = {}
+        for r in self._get(f"{bus.vehicle_root('*')}/state/**", timeout=timeout):
+            if r.ok is not None:
+                vehicle, rest = bus.split_key(r.ok.key_expr)
+                out.setdefault(vehicle, {})[rest.removeprefix("state/")] = bus.decode(r.ok.payload)
+        return out
+
+    def subscribe(self, vehicle: str, topic: str, target: Callable[[Update], Any] | queue.Queue,
+                  latest: bool = True) -> Subscription:
+        """Deliver every sample of ``asmc/<vehicle>/state/<topic>`` (vehicle may be ``*``; topic may be a
+        state topic, ``*``, ``event`` or ``sim/truth``) to ``target`` (a callable or a queue) as ``Update``.
+        With ``latest`` the bridge's latest sample comes first (state topics), so a late joiner has the state
+        at once."""
+        _check_chunk("vehicle", vehicle, wildcard_ok=True)
+        key = bus.topic_key(vehicle, topic)
+        sub = Subscription(key, self._target(target), _client=self)
+        cb = self._inbox.callback(sub)
+        sub._subs.append(self._s.declare_subscriber(key, cb))
+        self._subscriptions.add(sub)
+        if latest and key.split("/")[2] == "state":
+            self._s.get(key, cb, target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE,
+                        timeout=2.0)
+        return sub
+
+    def events(self, vehicle: str, target: Callable[[Update], Any] | queue.Queue) -> Subscription:
+        return self.subscribe(vehicle, "event", target, latest=False)
+
+    def raw_frames(self, vehicle: str, target: Callable[[RawFrame], Any] | queue.Queue) -> Subscription:
+        """Every MAVLink frame from the vehicle as ``RawFrame(vehicle, frame, wall_us)``, in order."""
+        _check_chunk("vehicle", vehicle, wildcard_ok=True)
+        key = bus.raw_out_key(vehicle)
+        sub = Subscription(key, self._target(target), raw=True, _client=self)
+        sub._subs.append(self._s.declare_subscriber(key, self._inbox.callback(sub)))
+        self._subscriptions.add(sub)
+        return sub
+
+    def wait_for(self, vehicle: str, topic: str, predicate: Callable[[dict], bool] | None = None,
+                 timeout: float = 5.0, what: str | None = None) -> dict:
+        """The first sample (the bridge's latest included) for which ``predicate(data)`` is true; raises
+        ``TimeoutError`` saying what was awaited and what was last seen."""
+        q: queue.SimpleQueue = queue.SimpleQueue()
+        last = None
+        n = 0
+        with self.subscribe(vehicle, topic, q.put, latest=True):
+            end = time.monotonic() + timeout
+            while True:
+                left = end - time.monotonic()
+                if left <= 0:
+                    break
+                try:
+                    u = q.get(timeout=left)
+                except queue.Empty:
+                    break
+                n += 1
+                last = u.data
+                try:
+                    ok = predicate is None or predicate(u.data)
+                except (KeyError, TypeError, ValueError):
+                    ok = False
+                if ok:
+                    return u.data
+        desc = what or (getattr(predicate, "__name__", "predicate") if predicate else "any sample")
+        seen = f"{n} samples, last {_short(last)}" if n else "no sample at all"
+        raise WaitTimeout(f"timed out after {timeout:g} s waiting for {vehicle}/{topic} where {desc} "
+                             f"({seen})")
+
+    # ---- commanding ------------------------------------------------------------------------------------
+    def _no_reply(self, vehicle: str, what: str, timeout: float) -> GcsError:
+        if not self.is_live(vehicle, timeout=0.5 if self._young() else 0.2):
+            live = self.live_vehicles(timeout=0.2)
+            return NoSuchVehicle(f"no vehicle {vehicle!r} on the bus (live: {', '.join(live) or 'none'})")
+        return CommandTimeout(f"no answer to {what} from the bridge of {vehicle} within {timeout:g} s "
+                              "(denied or no reply: a router's access control drops a query it denies)")
+
+    def _request(self, vehicle: str, key: str, what: str, payload: Any, timeout: float) -> list[zenoh.Reply]:
+        replies = self._get(key, payload=payload, timeout=timeout)
+        if not replies and self._young():  # routes may still be on their way to a fresh session
+            if self.is_live(vehicle, timeout=1.0):
+                replies = self._get(key, payload=payload, timeout=timeout)
+        if not replies:
+            raise self._no_reply(vehicle, what, timeout)
+        return replies
+
+    def _payload(self, r: zenoh.Reply, vehicle: str, what: str) -> Any:
+        """The JSON of a reply, or the matching GcsError for an error reply."""
+        if r.ok is None:
+            self._raise_err(r.err, vehicle, what)
+        return bus.decode(r.ok.payload)
+
+    @staticmethod
+    def _raise_err(err: Any, vehicle: str, what: str) -> NoReturn:
+        try:
+            data = bus.decode(err.payload) or {}
+        except ValueError:
+            data = {"error": "internal", "message": err.payload.to_string()}
+        if not isinstance(data, dict):
+            data = {"error": "internal", "message": str(data)}
+        kind, msg = data.get("error", "internal"), data.get("message", "")
+        reason = data.get("reason")
+        line = f"{what} on {vehicle}: {msg}" + (f" ({reason})" if reason else "")
+        if kind == "timeout":
+            raise CommandTimeout(line)
+        if kind in ("unknown_command", "bad_request"):
+            raise BadCommand(line)
+        if kind == "no_link":
+            raise VehicleNotConnected(line)
+        raise GcsError(line)
+
+    def command(self, vehicle: str, name: str, timeout: float | None = None, **args: Any) -> dict:
+        """Send a command through the vehicle's bridge; the reply dict when the vehicle accepted it.
+
+        ``name``: arm, disarm, takeoff(altitude_m), land, setpoint(altitude_m, roll_rad, pitch_rad, yaw_rad),
+        mission_start, set_mode(custom_mode), set_message_interval(message, interval_us | rate_hz),
+        request_message(message), command_long(command, params)."""
+        _check_chunk("vehicle", vehicle)
+        _check_chunk("command", name)
+        timeout = timeout or self.command_timeout_s
+        replies = self._request(vehicle, bus.cmd_key(vehicle, name), f"command {name}", args, timeout)
+        reply = self._payload(replies[0], vehicle, f"command {name}")
+        if not reply.get("ok"):
+            why = f" ({reply['reason']})" if reply.get("reason") else ""
+            raise CommandDenied(f"command {name} on {vehicle}: {reply.get('result_name')}{why}", reply)
+        return reply
+
+    def commands(self, vehicle: str, timeout: float = 1.0) -> dict[str, dict]:
+        """The commands the vehicle's bridge serves: ``{name: {command, args}}``."""
+        _check_chunk("vehicle", vehicle)
+        out = {}
+        for r in self._get(f"{bus.vehicle_root(vehicle)}/cmd/**", timeout=timeout):
+            if r.ok is not None:
+                d = bus.decode(r.ok.payload)
+                out[d["name"]] = d
+        return out
+
+    def param_get(self, vehicle: str, name: str, timeout: float | None = None) -> dict:
+        """``{name, value, type, type_name, index, count}`` read from the vehicle (PARAM_REQUEST_READ)."""
+        _check_chunk("vehicle", vehicle)
+        _check_chunk("parameter", name)
+        timeout = timeout or self.command_timeout_s
+        r = self._request(vehicle, bus.param_key(vehicle, name), f"param get {name}", None, timeout)[0]
+        return self._payload(r, vehicle, f"param get {name}")
+
+    def param_set(self, vehicle: str, name: str, value: float, type: str | int | None = None,  # noqa: A002
+                  timeout: float | None = None) -> dict:
+        """PARAM_SET and the vehicle's PARAM_VALUE echo (``accepted`` true), or ``ParamRejected``."""
+        _check_chunk("vehicle", vehicle)
+        _check_chunk("parameter", name)
+        payload: dict[str, Any] = {"value": value}
+        if type is not None:
+            payload["type"] = type
+        timeout = timeout or self.command_timeout_s
+        r = self._request(vehicle, bus.param_key(vehicle, name), f"param set {name}", payload, timeout)[0]
+        reply = self._payload(r, vehicle, f"param set {name}")
+        if not reply.get("accepted", True):
+            why = f" ({reply['reason']})" if reply.get("reason") else ""
+            raise ParamRejected(f"param set {name}={value} on {vehicle}: the vehicle kept {reply.get('value')}{why}",
+                                {**reply, "result_name": "REJECTED"})
+        return reply
+
+    def param_list(self, vehicle: str, timeout: float = 30.0, allow_partial: bool = False) -> list[dict]:
+        """Every parameter of the vehicle, in index order (PARAM_REQUEST_LIST through the bridge)."""
+        _check_chunk("vehicle", vehicle)
+        replies = self._request(vehicle, f"{bus.vehicle_root(vehicle)}/param/**", "param list", None, timeout)
+        params, errors = [], []
+        for r in replies:
+            if r.ok is not None:
+                params.append(bus.decode(r.ok.payload))
+            else:
+                errors.append(r.err)
+        if errors and (not params or not allow_partial):
+            self._raise_err(errors[0], vehicle, "param list")
+        return sorted(params, key=lambda p: p.get("index", 0))
+
+
+def _short(obj: Any, n: int = 160) -> str:
+    s = repr(obj)
+    return s if len(s) <= n else s[: n - 3] + "..."

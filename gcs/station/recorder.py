@@ -1,0 +1,120 @@
+"""A tlog recorder: every MAVLink frame received on a UDP port, written as pymavlink's tlog format
+(8-byte big-endian microsecond wall-clock timestamp, then the frame).
+
+Nothing lost: the file reaches the disk every 100 ms of wall time *and* every 100 ms of vehicle time
+(``time_boot_ms`` of the vehicle's ATTITUDE frames), whichever comes first, and on an idle socket too. Wall time
+alone is not enough: a lockstep flight runs 40x faster than real time, so 100 ms of wall time would be four
+seconds of flight in the buffer when the recording process is killed. A ``kill -9`` therefore loses at most
+the frames of the last 100 ms of vehicle time (and a cut last frame, which ``mavlogdump.py`` skips).
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+import time
+from pathlib import Path
+
+from asmc_link.common.mavio import RxStats, new_mav, parse_datagram, udp_socket
+
+FLUSH_S = 0.1  # wall seconds
+FLUSH_VEHICLE_MS = 100  # vehicle milliseconds (ATTITUDE.time_boot_ms)
+_ATTITUDE_ID = 30
+
+
+def attitude_time_ms(frame: bytes) -> int | None:
+    """``time_boot_ms`` of a raw MAVLink 2 ATTITUDE frame (its first payload field), else None: the
+    vehicle's clock, read without parsing the frame, so the writers can flush on vehicle time."""
+    if len(frame) >= 14 and frame[0] == 0xFD and frame[7] == _ATTITUDE_ID and frame[8] == 0 and frame[9] == 0:
+        return int.from_bytes(frame[10:14], "little")
+    return None
+
+
+class FlushClock:
+    """When to flush: FLUSH_S of wall time or FLUSH_VEHICLE_MS of vehicle time since the last flush."""
+
+    def __init__(self):
+        self.wall = time.monotonic()
+        self.vehicle_ms: int | None = None
+
+    def due(self, frame: bytes) -> bool:
+        tb = attitude_time_ms(frame)
+        if tb is not None:
+            if self.vehicle_ms is None or tb < self.vehicle_ms:  # first frame, or the vehicle restarted
+                self.vehicle_ms = tb
+            elif tb - self.vehicle_ms >= FLUSH_VEHICLE_MS:
+                return True
+        return time.monotonic() - self.wall >= FLUSH_S
+
+    def flushed(self, frame: bytes | None = None) -> None:
+        self.wall = time.monotonic()
+        tb = attitude_time_ms(frame) if frame is not None else None
+        if tb is not None:
+            self.vehicle_ms = tb
+
+
+class TlogWriter:
+    """Frames in, tlog out; `write` takes whole pymavlink messages (their exact received bytes)."""
+
+    def __init__(self, path: str | Path):
+        self._f = open(path, "wb")  # noqa: SIM115 - closed in close()
+        self._clock = FlushClock()
+        self.frames = 0
+
+    def write(self, msg, t_wall_s: float | None = None) -> None:
+        t = time.time() if t_wall_s is None else t_wall_s
+        frame = bytes(msg.get_msgbuf())
+        self._f.write(struct.pack(">Q", int(t * 1e6)) + frame)
+        self.frames += 1
+        if self._clock.due(frame):
+            self._f.flush()
+            self._clock.flushed(frame)
+
+    def flush(self) -> None:
+        if not self._f.closed:
+            self._f.flush()
+            self._clock.flushed()
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.flush()
+            self._f.close()
+
+
+class UdpTlogRecorder:
+    """Listens on host:port in a thread and records what arrives; `on_message` sees each message too."""
+
+    def __init__(self, host: str, port: int, path: str | Path, on_message=None):
+        self.sock = udp_socket(host, port)
+        self.sock.settimeout(FLUSH_S)
+        self.writer = TlogWriter(path)
+        self.mav = new_mav(255, 190)
+        self.rx = RxStats()
+        self.on_message = on_message
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="tlog-recorder", daemon=True)
+
+    def start(self) -> UdpTlogRecorder:
+        self._thread.start()
+        return self
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65535)
+            except TimeoutError:
+                self.writer.flush()  # nothing arrived for FLUSH_S: what is buffered goes to disk
+                continue
+            except OSError:
+                break
+            now = time.time()
+            for m in parse_datagram(self.mav, data, self.rx):
+                self.writer.write(m, now)
+                if self.on_message is not None:
+                    self.on_message(m)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.writer.close()
+        self.sock.close()
