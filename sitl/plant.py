@@ -33,6 +33,7 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
+from asmc_link.common.geometry import euler_from_quat, ned_to_body, quat_from_euler
 from asmc_link.common.vehicle import VehicleParams
 
 ZERO3 = (0.0, 0.0, 0.0)
@@ -188,34 +189,6 @@ def derivative(params: VehicleParams, state: Sequence[float], w_cmd_rad_s: Seque
     tau = params.motor_tau_s
     motors = [(c - w) / tau if tau > 0.0 else 0.0 for c, w in zip(w_cmd_rad_s, state[13:17], strict=True)]
     return list(state[3:6]) + list(d) + motors
-
-
-def quat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
-    """ZYX Euler angles -> quaternion (qw, qx, qy, qz), body -> NED."""
-    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
-    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
-    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
-def euler_from_quat(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
-    """Quaternion body -> NED -> ZYX Euler (roll, pitch, yaw), rad."""
-    sp = 2.0 * (qw * qy - qx * qz)
-    sp = 1.0 if sp > 1.0 else (-1.0 if sp < -1.0 else sp)
-    return (math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy)), math.asin(sp),
-            math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
-
-
-def ned_to_body(q: Sequence[float], vn: float, ve: float, vd: float) -> tuple[float, float, float]:
-    """R^T v: a NED vector in the body frame, for the quaternion q = state[6:10]."""
-    qw, qx, qy, qz = q
-    return ((1.0 - 2.0 * (qy * qy + qz * qz)) * vn
-            + 2.0 * ((qx * qy + qw * qz) * ve + (qx * qz - qw * qy) * vd),
-            (1.0 - 2.0 * (qx * qx + qz * qz)) * ve
-            + 2.0 * ((qx * qy - qw * qz) * vn + (qy * qz + qw * qx) * vd),
-            (1.0 - 2.0 * (qx * qx + qy * qy)) * vd
-            + 2.0 * ((qx * qz + qw * qy) * vn + (qy * qz - qw * qx) * ve))
 
 
 class Plant:

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from sitl.plant import Plant, ned_to_body
+from asmc_link.common.geometry import ned_to_body
+from sitl.plant import Plant
 
 BLOCK = 4096
 P0_STD_PA = 101325.0  # standard sea-level pressure

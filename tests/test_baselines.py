@@ -19,13 +19,13 @@ from conftest import fly, read_csv
 
 import asmc_link
 from asmc_link.common.config import ConfigError, load_config
+from asmc_link.common.geometry import euler_from_quat
 from asmc_link.common.vehicle import CHANNELS, VehicleParams
 from asmc_link.onboard.control.base import ControlOutput, Estimate, Reference
 from asmc_link.onboard.control.factory import REGISTRY, make_controller
 from asmc_link.onboard.control.fts import FTS, FTSChannelGains, FTSConfig, terminal
 from asmc_link.onboard.control.pid import PID, TANH_SAT_FACTOR, PIDChannelGains, PIDConfig
 from gcs.session.inprocess import fly_in_process
-from sitl.plant import euler_from_quat
 
 DEFAULTS = yaml.safe_load((Path(asmc_link.__file__).parent / "data" / "defaults.yaml").read_text())
 PAPER = VehicleParams.from_dict("paper", DEFAULTS["vehicle"]["profiles"]["paper"])

@@ -18,10 +18,11 @@ import numpy as np
 import pytest
 import yaml
 
+from asmc_link.common.geometry import dcm_from_quat, quat_from_euler
 from asmc_link.onboard.control.base import Estimate
 from asmc_link.onboard.estimation import attitude as attmod
 from asmc_link.onboard.estimation.altitude import AltitudeConfig, AltitudeFilter, pressure_to_altitude_m
-from asmc_link.onboard.estimation.attitude import AttitudeConfig, AttitudeFilter, dcm_from_quat, quat_from_euler
+from asmc_link.onboard.estimation.attitude import AttitudeConfig, AttitudeFilter
 from asmc_link.onboard.estimation.estimator import Estimator
 
 DEFAULTS = yaml.safe_load(resources.files("asmc_link").joinpath("data/defaults.yaml").read_text())

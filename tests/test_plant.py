@@ -9,9 +9,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+from asmc_link.common.geometry import euler_from_quat, quat_from_euler
 from asmc_link.common.vehicle import VehicleParams
 from sitl.disturbances import Disturbance, DisturbanceConfig
-from sitl.plant import Plant, derivative, euler_from_quat, quat_from_euler
+from sitl.plant import Plant, derivative
 
 DEFAULTS = yaml.safe_load((Path(__file__).parents[1] / "asmc_link" / "data" / "defaults.yaml").read_text())
 PAPER = VehicleParams.from_dict("paper", DEFAULTS["vehicle"]["profiles"]["paper"])

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 import yaml
 
+from asmc_link.common.geometry import ned_to_body
 from asmc_link.common.vehicle import VehicleParams
-from sitl.plant import Plant, ned_to_body
+from sitl.plant import Plant
 from sitl.sensors import (
     Baro,
     BaroConfig,

@@ -412,6 +412,3 @@ class Autopilot:
         return [self.t_s, float(self.state), ref.z[0], ref.phi[0], ref.theta[0], ref.psi[0], *est,
                 *out.u, *out.u_sat, *out.du, *out.delta1, *out.delta2, *out.s, *out.gain, *self.w]
 
-
-def wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from asmc_link.common.geometry import wrap_pi_array as wrap_pi
 from asmc_link.common.vehicle import CHANNELS
 
 __all__ = ["compute_metrics", "paper_table4", "PAPER_TABLE4_LABELS", "ERROR_METRICS", "EFFORT_METRICS",
@@ -43,11 +44,6 @@ _WRAPPED = {"psi"}
 CONTRACT = ("e = ref - meas (psi wrapped to [-pi, pi)); RMSE = sqrt(mean e^2); IAE = sum |e| dt; "
             "ISE = sum e^2 dt; CSE = sum u^2 dt; CSA = mean |u|; CE = sum |u| dt; "
             "attitude = sum over phi, theta, psi of RMSE, IAE, ISE")
-
-
-def wrap_pi(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped to [-pi, pi)."""
-    return (np.asarray(a, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def channel_error(channel: str, ref: np.ndarray, meas: np.ndarray) -> np.ndarray:

@@ -4,24 +4,16 @@ compute metrics.json (definitions in asmc_link/metrics.py)."""
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
 from asmc_link.common.binlog import read_binlog
+from asmc_link.common.geometry import euler_from_quat_array, wrap_pi_array
 from asmc_link.common.protocol import FlightState
 from gcs.analysis.metrics import compute_metrics
 
 CHANNELS = ("z", "phi", "theta", "psi")
-
-
-def quat_to_euler(qw, qx, qy, qz):
-    """ZYX Euler angles (roll, pitch, yaw) of arrays of body->NED quaternions."""
-    roll = np.arctan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
-    pitch = np.arcsin(np.clip(2 * (qw * qy - qz * qx), -1.0, 1.0))
-    yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-    return roll, pitch, yaw
 
 
 def join_logs(onboard_path: str | Path, truth_path: str | Path) -> dict[str, np.ndarray]:
@@ -31,7 +23,7 @@ def join_logs(onboard_path: str | Path, truth_path: str | Path) -> dict[str, np.
     k_ob = np.round(ob["t_s"] * 1e6).astype(np.int64)
     k_tr = np.round(tr["t_s"] * 1e6).astype(np.int64)
     common, i_ob, i_tr = np.intersect1d(k_ob, k_tr, assume_unique=False, return_indices=True)
-    roll, pitch, yaw = quat_to_euler(tr["qw"], tr["qx"], tr["qy"], tr["qz"])
+    roll, pitch, yaw = euler_from_quat_array(tr["qw"], tr["qx"], tr["qy"], tr["qz"])
     out: dict[str, np.ndarray] = {"t_s": common * 1e-6, "state": ob["state"][i_ob]}
     for c in CHANNELS:
         unit = "m" if c == "z" else "rad"
@@ -67,15 +59,11 @@ def flight_metrics(tel: dict[str, np.ndarray], dt_s: float, change_times=None) -
     m = compute_metrics(t, ref, meas, u, dt_s, change_times=change_times)
     est_err = {
         "attitude_rms_rad": float(np.sqrt(np.mean(sum(
-            _wrap(tel[f"est_{c}_rad"][mask] - tel[f"true_{c}_rad"][mask]) ** 2 for c in ("phi", "theta", "psi"))
+            wrap_pi_array(tel[f"est_{c}_rad"][mask] - tel[f"true_{c}_rad"][mask]) ** 2 for c in ("phi", "theta", "psi"))
             / 3.0))),
         "altitude_rms_m": float(np.sqrt(np.mean((tel["est_z_m"][mask] - tel["true_z_m"][mask]) ** 2))),
     }
     return {"tracking": m, "estimation": est_err, "samples": int(mask.sum())}
-
-
-def _wrap(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def write_metrics(metrics: dict, path: str | Path) -> None:

@@ -63,28 +63,10 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+from asmc_link.common.geometry import dcm_from_quat, quat_from_euler
+from asmc_link.common.geometry import wrap_pi_atan2 as wrap_pi
+
 _TWO_PI = 2.0 * math.pi
-
-
-def wrap_pi(a: float) -> float:
-    """Angle wrapped to [-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))
-
-
-def quat_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """(qw, qx, qy, qz) of the ZYX Euler angles (body FRD -> world NED)."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
-def dcm_from_quat(qw: float, qx: float, qy: float, qz: float) -> tuple[float, ...]:
-    """Row-major rotation matrix body -> world of a unit quaternion."""
-    return (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz), 2.0 * (qx * qz + qw * qy),
-            2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
-            2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
 
 
 @dataclass(frozen=True)
