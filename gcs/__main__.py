@@ -9,9 +9,9 @@ import sys
 import threading
 
 from gcs.cli import analysis as commands_analysis
-from gcs.cli import commands
+from gcs.cli import certs, commands
 from gcs.cli import vehicle as commands_vehicle
-from gcs.station import certs
+from gcs.cli.common import CommandError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return int(args.func(args) or 0)
-    except commands.CommandError as e:
+    except CommandError as e:
         if getattr(args, "json", False):
             print(json.dumps({"ok": False, "error": str(e), **getattr(e, "details", {})}, default=str))
         print(f"asmc-gcs {args.command}: {e}", file=sys.stderr)

@@ -8,7 +8,7 @@ import json
 import os
 import sys
 
-from gcs.cli.commands import CommandError
+from gcs.cli.common import CommandError
 
 
 def _csv_list(text: str) -> list[str]:

@@ -6,28 +6,13 @@ import argparse
 import json
 import sys
 
-from asmc_link.common.config import ConfigError, load_config
+from gcs.cli.common import CommandError, _config
 
 DEFAULT_ZENOH = "tcp/127.0.0.1:7447"
 # Lockstep, one vehicle: run the bridge by default? Measured on 2 cores, paper-study 60 s: the flight's wall time
 # 4.5-4.7 s without the bridge, 5.5-5.6 s with it (+20 %), the whole command 5.8 s -> 7.0-8.1 s; telemetry
 # stays bit-identical. Off by default (--bus turns it on); every real-time and fleet run is on the bus.
 LOCKSTEP_BUS = False
-
-
-class CommandError(Exception):
-    """A one-line failure reason and the exit status to leave with."""
-
-    def __init__(self, message: str, status: int = 1):
-        super().__init__(message)
-        self.status = status
-
-
-def _config(args: argparse.Namespace, extra: list[str]) -> dict:
-    try:
-        return load_config(scenario=args.scenario, config_file=args.config, overrides=[*extra, *args.overrides])
-    except ConfigError as e:
-        raise CommandError(str(e), status=2) from None
 
 
 def add_fly(sub) -> None:

@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from gcs.cli.commands import CommandError
+from gcs.cli.common import CommandError
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -170,21 +170,6 @@ def _fmt(v: Any, fmt: str = "{:.2f}", none: str = "-") -> str:
         return str(v)
 
 
-def link_health(status: dict | None) -> str:
-    """One word: ok, stale, lost, no-link, or lossy (sequence gaps / bad frames)."""
-    if not status:
-        return "unknown"
-    if not status.get("connected"):
-        return "lost" if status.get("heartbeat_age_s") is not None else "no-link"
-    age = status.get("heartbeat_age_s")
-    link = status.get("link") or {}
-    if age is not None and age > 1.5:
-        return "stale"
-    if (link.get("bad_frames") or 0) or (link.get("seq_lost") or 0):
-        return "lossy"
-    return "ok"
-
-
 def add_vehicles(sub) -> None:
     p = _sub(sub, "vehicles", "list the live vehicles: name, sysid, state, heartbeat age, link health",
              "Every vehicle whose bridge is live on the bus, with its latest status (a GCS that joins late "
@@ -196,6 +181,8 @@ def add_vehicles(sub) -> None:
 
 
 def cmd_vehicles(args: argparse.Namespace) -> int:
+    from gcs.station.client import link_health
+
     t0 = time.monotonic()
     with ground_station(args) as gs:
         names = settled_live(gs, timeout=args.wait)
@@ -558,7 +545,7 @@ def cmd_router(args):
 
 def add_vehicle_commands(sub) -> None:
     """Register every command of this module (and `sim`)."""
-    from gcs.session.sim import add_sim
+    from gcs.cli.sim import add_sim
 
     add_sim(sub)
     add_vehicles(sub)

@@ -107,7 +107,7 @@ def vehicle_view(name: str, latest: dict[str, tuple[dict, float]], rates: dict, 
 
     st, att, alt, mot, ctl = get("status"), get("attitude"), get("altitude"), get("motors"), get("control")
     sp = _find_setpoint(latest) or {}
-    from gcs.cli.vehicle import link_health
+    from gcs.station.client import link_health
 
     topics = {}
     for t, (d, recv) in sorted(latest.items()):

@@ -505,3 +505,18 @@ class GroundStation:
 def _short(obj: Any, n: int = 160) -> str:
     s = repr(obj)
     return s if len(s) <= n else s[: n - 3] + "..."
+
+
+def link_health(status: dict | None) -> str:
+    """One word: ok, stale, lost, no-link, or lossy (sequence gaps / bad frames)."""
+    if not status:
+        return "unknown"
+    if not status.get("connected"):
+        return "lost" if status.get("heartbeat_age_s") is not None else "no-link"
+    age = status.get("heartbeat_age_s")
+    link = status.get("link") or {}
+    if age is not None and age > 1.5:
+        return "stale"
+    if (link.get("bad_frames") or 0) or (link.get("seq_lost") or 0):
+        return "lossy"
+    return "ok"
