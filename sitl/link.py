@@ -19,6 +19,7 @@ import socket
 import time
 from collections import deque
 from dataclasses import dataclass, fields
+from typing import Any
 
 from asmc_link.common.mavio import RxStats, mavlink, new_mav, parse_datagram, udp_socket
 from asmc_link.common.protocol import HIL_FLAG_LOCKSTEP, SIM_COMPONENT_ID
@@ -85,7 +86,8 @@ class SimLink:
         # leave a fresh controller starting the stream at step 1 (it cannot tell a lost first step from joining
         # a running simulator), and the lockstep flight would no longer be the fault-free one.
         self._faults = faults
-        self._fout, self._fin = None, None
+        self._fout: Any = None  # the HilFaults of each direction, once the link is up
+        self._fin: Any = None
         self._ready: deque[bytes] = deque()  # incoming datagrams delivered by the faults, not yet looked at
 
     def send_step(self, k: int, datagram: bytes) -> None:
@@ -161,7 +163,7 @@ class SimLink:
         sent = self._sent_at.pop(j, None)
         for old in [k for k in self._sent_at if k < j]:
             del self._sent_at[old]
-        if self._last_answered < j and sent is not None:
+        if self._last_answered < j and sent is not None and self.budget_s is not None:
             self._wait_until(j, sent + self.budget_s)
         if self._last_answered < j:
             self.stats.missed += 1

@@ -103,7 +103,7 @@ class SensorFaults:
             self._remember(k, s)
         if k < self._k0 or k >= self._k1:
             return s
-        vals = {"gyro": list(s.imu[3:]), "accel": list(s.imu[:3]), "mag": list(s.mag),
+        vals: dict[str, Any] = {"gyro": list(s.imu[3:]), "accel": list(s.imu[:3]), "mag": list(s.mag),
                 "baro": None if s.baro is None else [s.baro[0]],
                 "sonar": None if s.sonar is None else [s.sonar[0]],
                 "flow": None if s.flow is None else [s.flow[0], s.flow[1]]}

@@ -11,7 +11,7 @@ import pytest
 import yaml
 from conftest import fly
 
-from gcs.analysis import compare
+from gcs.session import compare
 
 PNG_SIG = b"\x89PNG\r\n\x1a\n"
 RUN_FIGS = {f"{kind}_{ch}.png" for kind in ("tracking", "input", "gain") for ch in ("z", "phi", "theta", "psi")}

@@ -1,4 +1,4 @@
-"""The analysis subcommands `compare` and `report`: argument parsing and output (work in gcs.analysis.compare and
+"""The analysis subcommands `compare` and `report`: argument parsing and output (work in gcs.session.compare and
 gcs.analysis.report)."""
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ def _seeds(text: str) -> list[int]:
 
 
 def add_compare(sub) -> None:
-    from gcs.analysis.compare import ABLATIONS, DEFAULT_CONTROLLERS, MAX_JOBS
+    from gcs.session.compare import ABLATIONS, DEFAULT_CONTROLLERS, MAX_JOBS
 
     variants = "; ".join(f"{v.name}: {v.description}" for v in ABLATIONS)
     p = sub.add_parser(
@@ -60,7 +60,7 @@ def add_compare(sub) -> None:
 def cmd_compare(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from gcs.analysis import compare
+    from gcs.session import compare
 
     if args.jobs < 1:
         raise CommandError("--jobs must be >= 1", status=2)
@@ -107,7 +107,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def print_study(data: dict, console) -> None:
     from rich.table import Table
 
-    from gcs.analysis.compare import CHANNELS, EFFORT_KEYS, fmt_ms, fmt_ratio, table4_rows
+    from gcs.session.compare import CHANNELS, EFFORT_KEYS, fmt_ms, fmt_ratio, table4_rows
 
     base = data["baseline"]
     paper = data["kind"] == "compare"

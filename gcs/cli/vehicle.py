@@ -114,6 +114,7 @@ def ground_station(args: argparse.Namespace) -> Iterator[Any]:
         raise VehicleCommandError(f"cannot open the Zenoh session at {where}: {str(e).splitlines()[0]}",
                                   EXIT_FAILED) from None
     try:
+        assert gs.session is not None  # open() succeeded
         info = gs.session.info
         if zc.get("connect") and not (list(info.peers_zid()) or list(info.routers_zid())):
             raise VehicleCommandError(f"nothing on the Zenoh bus at {where} (is `asmc-gcs sim` running? "

@@ -79,7 +79,7 @@ class Board:
         with self.lock:
             names = sorted(self.names)
             latest = {n: dict(self.latest[n]) for n in names}
-            rates = {}
+            rates: dict[str, dict[str, float]] = {}
             for (v, t), dq in self.times.items():
                 while dq and dq[0] < now - 5.0:
                     dq.popleft()
@@ -222,8 +222,8 @@ def watch(gs, names: list[str], *, once: bool = False, duration: float | None = 
     t0 = time.monotonic()
     try:
         if once:
-            end = t0 + ONCE_WAIT_S  # every vehicle's status and attitude, and one rate window of samples
-            while (not board.ready() or time.monotonic() < t0 + RATE_WINDOW_S) and time.monotonic() < end \
+            once_end = t0 + ONCE_WAIT_S  # every vehicle's status and attitude, and one rate window of samples
+            while (not board.ready() or time.monotonic() < t0 + RATE_WINDOW_S) and time.monotonic() < once_end \
                     and not stop.is_set():
                 time.sleep(0.02)
             snap = board.snapshot()

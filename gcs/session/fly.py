@@ -36,6 +36,7 @@ import subprocess
 import sys
 import threading
 import time
+import typing
 from pathlib import Path
 
 from asmc_link.common import config as cfgmod
@@ -240,7 +241,7 @@ class _Vehicle:
         self.land_wall = 0.0
         self.ended_by = None
         self.events: list[str] = []
-        self.tlog = None
+        self.tlog: typing.Any = None  # a RawTlogWriter once the bus flight starts
         self.result: dict = {"status": 0, "vehicle": slot.name, "run_dir": str(slot.dir)}
 
     @property
@@ -286,8 +287,8 @@ def fly_fleet(cfg: dict, n: int, output_dir: str | None, endpoint: str, show_pro
         events: queue.SimpleQueue = queue.SimpleQueue()
         status: dict[str, dict] = {}
         for v in vs:
-            v.tlog = RawTlogWriter(v.slot.dir / "flight.tlog")
-            subs.append(gs.raw_frames(v.name, v.tlog.on_raw))
+            tlog = v.tlog = RawTlogWriter(v.slot.dir / "flight.tlog")
+            subs.append(gs.raw_frames(v.name, tlog.on_raw))
             subs.append(gs.events(v.name, events.put))
             subs.append(gs.subscribe(v.name, "status", lambda u: status.__setitem__(u.vehicle, u.data)))
         for v in vs:  # as a person would: arm, then start the loaded mission

@@ -5,6 +5,7 @@ closed-loop tests. Not a substitute for `fly` where the MAVLink exchange is what
 from __future__ import annotations
 
 import time
+from typing import Any
 
 from asmc_link.onboard.autopilot import Autopilot
 from asmc_link.onboard.hil_link import SensorStep
@@ -32,7 +33,7 @@ def fly_in_process(cfg: dict, duration_s: float, record: bool = False):
     delay = int(cfg["run"]["actuator_delay_steps"])
     pending = [((0.0, 0.0, 0.0, 0.0), False)] * delay
     ticks = []
-    rows = []
+    rows: list[tuple[float, list[float], Any]] = []
     perf = time.perf_counter
     t0 = perf()
     for _ in range(n):

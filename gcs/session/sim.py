@@ -234,14 +234,15 @@ class Fleet:
 def print_endpoints(slots: list[Slot], endpoint: str, hosting: bool, out=None) -> None:
     """The endpoint table, plain text so it stays whole in any terminal width and in logs."""
     out = out or sys.stdout
-    rows = [("vehicle", "sysid", "HIL (sim->controller)", "GCS (QGC/MAVProxy)", "API (bridge)", "Zenoh keys")]
+    rows: list[tuple[str, ...]] = [
+        ("vehicle", "sysid", "HIL (sim->controller)", "GCS (QGC/MAVProxy)", "API (bridge)", "Zenoh keys")]
     for s in slots:
         r = s.row()
         rows.append((s.name, str(s.sysid), r["hil"], r["gcs"], r["api"], r["keys"]))
     widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
     lines = [f"asmc-gcs sim: {len(slots)} vehicle{'s' if len(slots) != 1 else ''} up"]
-    for k, r in enumerate(rows):
-        lines.append("  " + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
+    for k, row in enumerate(rows):
+        lines.append("  " + "  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip())
         if k == 0:
             lines.append("  " + "  ".join("-" * w for w in widths))
     role = "the GCS session listens on" if hosting else "bridges and ground stations connect to"
@@ -280,6 +281,7 @@ def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir:
         raise FleetError(f"cannot {'connect to' if connect else 'listen on'} {endpoint}: {e} "
                          f"(another asmc-gcs sim or GCS there? pass --zenoh tcp/127.0.0.1:<port> or --connect)") \
             from None
+    assert gs.session is not None  # open() succeeded
     if connect and not (list(gs.session.info.peers_zid()) or list(gs.session.info.routers_zid())):
         gs.close()
         raise FleetError(f"nothing answers on Zenoh at {endpoint} (start `asmc-gcs router` there, or drop --connect)")

@@ -68,7 +68,7 @@ def _names(entry: dict, key: str, where: str) -> list[str]:
 def _entries(acl: dict, section: str) -> list[tuple[str, dict]]:
     raw = acl.get(section) or {}
     if isinstance(raw, list):  # [mambo1, {name: mambo2, cert: m2}]
-        out = []
+        out: list = []
         for k, item in enumerate(raw):
             if isinstance(item, str):
                 out.append((item, {}))

@@ -61,7 +61,7 @@ def check_saturation(saturation: str) -> None:
         raise ValueError(f"unknown saturation {saturation!r}; allowed: {', '.join(SATURATIONS)}")
 
 
-def channel_gains(owner: str, channels: Any, gains_cls: type) -> dict[str, Any]:
+def channel_gains(owner: str, channels: Any, gains_cls: Any) -> dict[str, Any]:
     """The `channels` mapping of a controller config, each value parsed into `gains_cls`."""
     if not isinstance(channels, Mapping):
         raise ValueError(f"{owner}.channels must be a mapping channel -> gains")
