@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import threading
 
+from asmc_link.common.signals import install_stop_handlers
 from gcs.cli import analysis as commands_analysis
 from gcs.cli import certs, commands
 from gcs.cli import vehicle as commands_vehicle
@@ -28,9 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    # Ctrl-C is KeyboardInterrupt even when started with SIGINT ignored (a background job of a script)
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+    install_stop_handlers()  # Ctrl-C, SIGTERM and SIGHUP: one clean stop (asmc_link/common/signals.py)
     try:
         return int(args.func(args) or 0)
     except CommandError as e:

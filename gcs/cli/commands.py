@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from gcs.cli.common import CommandError, _config
+from gcs.cli.common import CommandError, _config, check_positive
 
 DEFAULT_ZENOH = "tcp/127.0.0.1:7447"
 # Lockstep, one vehicle: run the bridge by default? Measured on 2 cores, paper-study 60 s: the flight's wall time
@@ -55,6 +55,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     if args.vehicles < 1:
         raise CommandError("--vehicles expects N >= 1", status=2)
+    check_positive("--duration", args.duration, "simulated seconds")
+    check_positive("--speed", args.speed, "a real-time speed factor")
+    if args.seed is not None and args.seed < 0:
+        raise CommandError(f"--seed {args.seed}: expected an integer >= 0", status=2)
     if args.vehicles > 1:
         if args.mode == "lockstep":
             raise CommandError("--lockstep flies one vehicle; several vehicles fly side by side in real time "

@@ -4,6 +4,7 @@ loaded from the common flags (--scenario, --config, --set) with its errors as ex
 from __future__ import annotations
 
 import argparse
+import math
 
 from asmc_link.common.config import ConfigError, load_config
 
@@ -21,3 +22,22 @@ def _config(args: argparse.Namespace, extra: list[str]) -> dict:
         return load_config(scenario=args.scenario, config_file=args.config, overrides=[*extra, *args.overrides])
     except ConfigError as e:
         raise CommandError(str(e), status=2) from None
+
+
+def check_positive(flag: str, value: float | None, what: str, allow_inf: bool = False) -> None:
+    """A numeric flag that must be finite and > 0 (``allow_inf``: inf too): else exit 2 with one line."""
+    if value is None:
+        return
+    if not (value > 0) or (math.isinf(value) and not allow_inf):
+        raise CommandError(f"{flag} {value}: expected {what} > 0" + (" (or inf)" if allow_inf else ""), status=2)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``--seeds 1,2,3``: integers >= 0 (an argparse type: a bad list is a usage error, exit 2)."""
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated integers >= 0") from None
+    if not seeds or any(s < 0 for s in seeds):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated integers >= 0")
+    return seeds

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from gcs.cli.common import CommandError, _config
+from gcs.cli.common import CommandError, _config, parse_seeds
 from gcs.session.sim import DEFAULT_ENDPOINT, FleetError, run_sim
 
 
@@ -29,6 +29,8 @@ def add_sim(sub) -> None:
     p.add_argument("--respawn", action="store_true",
                    help="start a controller or bridge that died again (default: a dead child ends the session, "
                         "exit 1)")
+    p.add_argument("--seeds", type=parse_seeds, metavar="S1,S2,...",
+                   help="one random seed per vehicle (default run.seed + i for vehicle i)")
     p.set_defaults(func=cmd_sim)
 
 
@@ -40,6 +42,6 @@ def cmd_sim(args) -> int:
     endpoint = args.zenoh or DEFAULT_ENDPOINT
     try:
         return run_sim(cfg, args.vehicles, endpoint, connect=args.connect, workdir=args.log_dir, json_out=args.json,
-                       respawn=args.respawn)
+                       respawn=args.respawn, seeds=args.seeds)
     except FleetError as e:
         raise CommandError(str(e)) from None

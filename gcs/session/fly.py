@@ -41,6 +41,7 @@ from pathlib import Path
 
 from asmc_link.common import config as cfgmod
 from asmc_link.common.scenario import ReferenceSchedule
+from asmc_link.common.signals import stop_reason, stop_status
 from gcs.analysis import telemetry
 from gcs.session.processes import Child, spawn, stop
 from gcs.station.recorder import UdpTlogRecorder
@@ -106,9 +107,9 @@ def fly_session(cfg: dict, run_dir: Path, show_progress: bool = True, console=No
             result.update(status=1, error=dead[0].exit_line())
         else:
             result["complete"] = True
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:  # Ctrl-C, SIGTERM or SIGHUP (asmc_link/common/signals.py)
         stop(children, signal.SIGINT)
-        result.update(status=130, error="interrupted")
+        result.update(status=stop_status(e), error=stop_reason(e))
     finally:
         stop(children)
         recorder.stop()
@@ -296,8 +297,8 @@ def fly_fleet(cfg: dict, n: int, output_dir: str | None, endpoint: str, show_pro
             gs.command(v.name, "mission_start")
             v.phase, v.mission_wall = "mission", time.monotonic()
         _fly_until_landed(gs, fleet, vs, events, status, duration, speed, show_progress, console)
-    except KeyboardInterrupt:
-        out.update(status=130, error="interrupted")
+    except KeyboardInterrupt as e:
+        out.update(status=stop_status(e), error=stop_reason(e))
     except (FleetError, GcsError, TimeoutError) as e:
         out.update(status=1, error=str(e).splitlines()[0])
     finally:

@@ -63,15 +63,21 @@ class Slot:
         return {"name": self.name, "sysid": self.sysid, "instance": self.instance,
                 "hil": f"udp:{self.host}:{self.hil_port}", "gcs": f"udp:{self.host}:{self.gcs_port}",
                 "api": f"udp:{self.host}:{self.api_port}", "zenoh": self.endpoint,
-                "keys": f"asmc/{self.name}/**", "logs": str(self.dir)}
+                "keys": f"asmc/{self.name}/**", "logs": str(self.dir), "seed": self.cfg["run"]["seed"]}
 
 
 def vehicle_configs(cfg: dict, n: int, endpoint: str, *, mode: str | None = "realtime", autostart: bool = False,
-                    ports: list[tuple[int, int]] | None = None, gcs_port: int | None = None) -> list[dict]:
+                    ports: list[tuple[int, int]] | None = None, gcs_port: int | None = None,
+                    seeds: list[int] | None = None) -> list[dict]:
     """Per-vehicle resolved configurations: instance i (sysid i+1), the bridge connecting to ``endpoint``.
+
+    Seeds: each vehicle of a fleet its own, so no two share their noise and disturbances: ``seeds[k]`` when
+    given, else ``run.seed + k`` (one vehicle keeps ``run.seed``, so its flight is the single-vehicle one).
 
     ``ports``: explicit (hil_port, api_port) per vehicle (tests: free ports); default base + i. ``mode``:
     run.mode for every vehicle (None: as configured)."""
+    if seeds is not None and len(seeds) != n:
+        raise FleetError(f"--seeds lists {len(seeds)} seed(s) for {n} vehicle(s): give one per vehicle")
     out = []
     base_name = cfg["links"]["name"]
     first = int(cfg["links"]["instance"]) if n == 1 else 0
@@ -90,6 +96,7 @@ def vehicle_configs(cfg: dict, n: int, endpoint: str, *, mode: str | None = "rea
         if mode is not None:
             c["run"]["mode"] = mode
         c["run"]["autostart"] = bool(autostart)
+        c["run"]["seed"] = int(seeds[k]) if seeds is not None else int(cfg["run"]["seed"]) + k
         c["zenoh"]["connect"] = [endpoint]
         c["zenoh"]["listen"] = []
         out.append(c)
@@ -235,10 +242,10 @@ def print_endpoints(slots: list[Slot], endpoint: str, hosting: bool, out=None) -
     """The endpoint table, plain text so it stays whole in any terminal width and in logs."""
     out = out or sys.stdout
     rows: list[tuple[str, ...]] = [
-        ("vehicle", "sysid", "HIL (sim->controller)", "GCS (QGC/MAVProxy)", "API (bridge)", "Zenoh keys")]
+        ("vehicle", "sysid", "seed", "HIL (sim->controller)", "GCS (QGC/MAVProxy)", "API (bridge)", "Zenoh keys")]
     for s in slots:
         r = s.row()
-        rows.append((s.name, str(s.sysid), r["hil"], r["gcs"], r["api"], r["keys"]))
+        rows.append((s.name, str(s.sysid), str(r["seed"]), r["hil"], r["gcs"], r["api"], r["keys"]))
     widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
     lines = [f"asmc-gcs sim: {len(slots)} vehicle{'s' if len(slots) != 1 else ''} up"]
     for k, row in enumerate(rows):
@@ -255,7 +262,7 @@ def print_endpoints(slots: list[Slot], endpoint: str, hosting: bool, out=None) -
 
 def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir: Path | None = None,
             json_out: bool = False, console=None, stop_event: threading.Event | None = None,
-            respawn: bool = False) -> int:
+            respawn: bool = False, seeds: list[int] | None = None) -> int:
     """Start n vehicles and serve until SIGINT/SIGTERM (or ``stop_event``); the exit status.
 
     A child that dies is reported by name, vehicle and signal ("bridge of mambo1 killed by SIGKILL"). By
@@ -285,7 +292,7 @@ def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir:
     if connect and not (list(gs.session.info.peers_zid()) or list(gs.session.info.routers_zid())):
         gs.close()
         raise FleetError(f"nothing answers on Zenoh at {endpoint} (start `asmc-gcs router` there, or drop --connect)")
-    cfgs = vehicle_configs(cfg, n, endpoint)
+    cfgs = vehicle_configs(cfg, n, endpoint, seeds=seeds)
     fleet = Fleet(cfgs, [workdir / cfgmod.instance_ports(c)["name"] for c in cfgs])
     old = {}
     if threading.current_thread() is threading.main_thread():

@@ -1,0 +1,112 @@
+"""Stopping `asmc-gcs fly` and its children by signal, and its numeric flags (hardening issue, items 2, 3, 6).
+
+SIGTERM and SIGHUP are Ctrl-C: the same clean stop, the same files (outcome.json, telemetry.csv), exit 128 +
+the signal; a second signal during the stop cannot interrupt it (no traceback, outcome.json written). Tests
+synchronise on events: the simulator's log growing, the process exiting.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import port_overrides
+
+from asmc_link.common.config import load_config
+from gcs.session.sim import FleetError, vehicle_configs
+from gcs.testkit import wait_until
+
+pytestmark = pytest.mark.faults
+
+
+def _start_fly(tmp_path: Path) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "gcs", "fly", "--json", "--no-progress", "--output-dir", str(tmp_path),
+           *port_overrides()]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _mid_flight(tmp_path: Path) -> Path:
+    """The run directory, once the simulator has logged a few seconds of flight (the paper study is 60 s)."""
+    def grown():
+        for d in tmp_path.iterdir():
+            log = d / "sim.bin"
+            if log.exists() and log.stat().st_size > 200_000:
+                return d
+        return None
+
+    return wait_until(grown, 60, "the simulator's log to grow")
+
+
+def _stopped(proc: subprocess.Popen, run_dir: Path) -> tuple[int, str, dict]:
+    _, err = proc.communicate(timeout=30)
+    outcome = json.loads((run_dir / "outcome.json").read_text())
+    return proc.returncode, err, outcome
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_and_sighup_of_fly_stop_it_as_ctrl_c_does(tmp_path, sig):
+    proc = _start_fly(tmp_path)
+    run_dir = _mid_flight(tmp_path)
+    proc.send_signal(sig)
+    rc, err, outcome = _stopped(proc, run_dir)
+    name = signal.Signals(sig).name
+    assert rc == 128 + sig, err
+    assert f"stopped by {name}" in err and "Traceback" not in err, err
+    assert outcome["status"] == 128 + sig and outcome["error"] == f"stopped by {name}"
+    assert not outcome["complete"]
+    assert (run_dir / "telemetry.csv").stat().st_size > 0
+    for c in outcome["children"]:
+        assert c["returncode"] is not None, c  # every child ended
+    # the simulator ended on its stats line, not a KeyboardInterrupt traceback
+    sitl_log = (run_dir / "sitl.log").read_text()
+    assert "Traceback" not in sitl_log and sitl_log.strip().splitlines()[-1].startswith("stats "), sitl_log[-800:]
+
+
+def test_two_ctrl_c_in_quick_succession_still_stop_cleanly(tmp_path):
+    proc = _start_fly(tmp_path)
+    run_dir = _mid_flight(tmp_path)
+    proc.send_signal(signal.SIGINT)
+    # the second one while the first stop is under way: fly stops its children with SIGINT and waits for
+    # them, so it is still running when the simulator's stats line (its last words) appears
+    wait_until(lambda: "stats " in (run_dir / "sitl.log").read_text() or proc.poll() is not None, 30,
+               "the simulator to stop")
+    proc.send_signal(signal.SIGINT)
+    rc, err, outcome = _stopped(proc, run_dir)
+    assert rc == 130, err
+    assert "Traceback" not in err, err
+    assert outcome["status"] == 130 and outcome["error"] == "interrupted"
+    assert "Traceback" not in (run_dir / "sitl.log").read_text()
+
+
+@pytest.mark.parametrize("flag, value", [("--duration", "-5"), ("--duration", "0"), ("--duration", "nan"),
+                                         ("--speed", "0"), ("--speed", "inf"), ("--seed", "-1")])
+def test_bad_numeric_flags_exit_2_with_one_line_and_fly_nothing(tmp_path, flag, value):
+    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", "--output-dir", str(tmp_path), flag, value],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and flag in lines[0] and "expected" in lines[0], proc.stderr
+    assert not any(tmp_path.iterdir())  # no run directory: nothing flown
+
+
+def test_sitl_refuses_a_negative_duration():
+    proc = subprocess.run([sys.executable, "-m", "sitl", "--duration", "-5"], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and "--duration" in proc.stderr
+
+
+def test_each_vehicle_of_a_fleet_has_its_own_seed_printed_and_overridable(capsys):
+    cfg = load_config()
+    base = cfg["run"]["seed"]
+    assert [c["run"]["seed"] for c in vehicle_configs(cfg, 3, "tcp/127.0.0.1:7447")] == [base, base + 1, base + 2]
+    assert vehicle_configs(cfg, 1, "tcp/127.0.0.1:7447")[0]["run"]["seed"] == base  # one vehicle: as configured
+    assert [c["run"]["seed"] for c in vehicle_configs(cfg, 2, "x", seeds=[7, 9])] == [7, 9]
+    with pytest.raises(FleetError, match="one per vehicle"):
+        vehicle_configs(cfg, 2, "x", seeds=[7])
+    proc = subprocess.run([sys.executable, "-m", "gcs", "sim", "--seeds", "1,x"], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and "--seeds" in proc.stderr
