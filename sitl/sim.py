@@ -12,6 +12,7 @@ import numpy as np
 
 from asmc_link.common import config as cfgmod
 from asmc_link.common.binlog import BinLogWriter
+from asmc_link.common.geometry import ned_to_geodetic
 from asmc_link.common.mavio import mavlink as mavlink_consts
 from asmc_link.common.mavio import pack
 from asmc_link.common.protocol import BARO_BIT, MAG_BITS
@@ -23,8 +24,6 @@ from sitl.plant import Plant
 
 ACC_GYRO_BITS = 0b111111
 BARO_FIELDS = BARO_BIT | (1 << 11) | (1 << 12)  # abs pressure, pressure altitude, temperature
-HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 47.397742, 8.545594, 488.0
-EARTH_R_M = 6378137.0
 
 TRUTH_COLUMNS = [
     "t_s", "x_m", "y_m", "z_ned_m", "vx_m_s", "vy_m_s", "vz_ned_m_s", "qw", "qx", "qy", "qz",
@@ -62,6 +61,8 @@ class Simulator:
         self.cfg = cfg
         self.params = cfgmod.plant_params(cfg)
         self.rate_hz = float(run["control_rate_hz"])
+        home = cfg["links"]["home"]  # the same origin the controller reports (GLOBAL_POSITION_INT, HOME_POSITION)
+        self.home = (float(home["latitude_deg"]), float(home["longitude_deg"]), float(home["altitude_amsl_m"]))
         self.dt_s = 1.0 / self.rate_hz
         self.step_us = int(round(1e6 / self.rate_hz))
         self.plant = Plant(self.params, self.dt_s, int(run["physics_rate_multiple"]))
@@ -135,8 +136,8 @@ class Simulator:
 
     def _truth_msg(self, mav, t_us: int) -> bytes:
         st = self.plant.state
-        lat = HOME_LAT_DEG + math.degrees(st[0] / EARTH_R_M)
-        lon = HOME_LON_DEG + math.degrees(st[1] / (EARTH_R_M * math.cos(math.radians(HOME_LAT_DEG))))
+        lat0, lon0, alt0 = self.home
+        lat, lon = ned_to_geodetic(st[0], st[1], lat0, lon0)
         fx, fy, fz = self.plant.specific_force_body()
 
         def i16(v: float) -> int:
@@ -144,7 +145,7 @@ class Simulator:
 
         return pack(mav, mav.hil_state_quaternion_encode(
             t_us, [st[6], st[7], st[8], st[9]], st[10], st[11], st[12],
-            int(lat * 1e7), int(lon * 1e7), int(round((HOME_ALT_M - st[2]) * 1000)),
+            int(lat * 1e7), int(lon * 1e7), int(round((alt0 - st[2]) * 1000)),
             i16(st[3] * 100), i16(st[4] * 100), i16(st[5] * 100), 0, 0,
             i16(fx / 9.80665 * 1000), i16(fy / 9.80665 * 1000), i16(fz / 9.80665 * 1000)))
 

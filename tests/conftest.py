@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import math
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -19,14 +18,9 @@ import pytest
 from pymavlink import mavutil
 
 from gcs.session.processes import parse_stats
+from gcs.testkit import free_udp_port  # noqa: F401  (the one free-port helper; tests import it from here too)
 
 M = mavutil.mavlink
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def port_overrides() -> list[str]:

@@ -29,15 +29,10 @@ from gcs.station.client import (
     VehicleNotConnected,
     WaitTimeout,
 )
+from gcs.testkit import free_tcp_port
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = "mambo1"
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def free_udp_pair() -> int:
