@@ -57,6 +57,10 @@ def translate(e: Exception) -> VehicleCommandError:
         return VehicleCommandError(msg, EXIT_NOT_CONNECTED, kind="not_connected")
     if isinstance(e, c.BadCommand):
         return VehicleCommandError(msg, EXIT_USAGE, kind="bad_command")
+    if isinstance(e, c.VehicleLost):
+        return VehicleCommandError(msg, EXIT_FAILED, kind="vehicle_lost")
+    if isinstance(e, c.ConflictingReplies):
+        return VehicleCommandError(msg, EXIT_FAILED, kind="conflicting_replies")
     return VehicleCommandError(msg, EXIT_FAILED)
 
 
@@ -147,6 +151,8 @@ def pick_vehicle(gs, args: argparse.Namespace, name: str | None = None) -> str:
     live = set(settled_live(gs, timeout=1.5))
     if not live:
         raise NoSuchVehicle("no vehicle on the bus (is `asmc-gcs sim` running? --zenoh ENDPOINT)")
+    if len(live) > 1:  # a bare liveliness token proves nothing on an open bus: count those that publish state
+        live = {v["name"] for v in gs.vehicles(timeout=0.5) if v["status"]} or live
     if len(live) > 1:
         raise VehicleCommandError(f"{len(live)} vehicles live ({', '.join(sorted(live))}): choose one with "
                                   f"--vehicle NAME", EXIT_USAGE, kind="ambiguous", live=sorted(live))
@@ -228,7 +234,13 @@ def cmd_vehicles(args: argparse.Namespace) -> int:
 # ---- commands -----------------------------------------------------------------------------------------
 
 def _wait_state(gs, v: str, pred, what: str, timeout: float) -> dict:
-    return gs.wait_for(v, "status", pred, timeout=timeout, what=what)
+    def lost(s: dict) -> str | None:
+        if s.get("connected") is False:
+            return (f"{v} lost its vehicle while waiting for {what}: no heartbeat for "
+                    f"{s.get('heartbeat_age_s') or '?'} s (last state {s.get('flight_state')})")
+        return None
+
+    return gs.wait_for(v, "status", pred, timeout=timeout, what=what, abort=lost)
 
 
 def _run_command(args: argparse.Namespace, name: str, payload: dict, wait=None, label: str | None = None) -> int:

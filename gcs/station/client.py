@@ -33,10 +33,12 @@ from typing import Any, NoReturn
 import zenoh
 
 from asmc_link.common import bus
+from asmc_link.common.payloads import sample_problem
 
 _BAD_CHUNK = re.compile(r"[/*$?#\s]")
 
 
+LIVENESS_CHECK_S = 1.0  # a wait without samples this long asks whether the vehicle's bridge is still there
 SETTLE_S = 0.25  # a young session's view of the bus is settled after this long without change
 
 
@@ -62,6 +64,14 @@ class BadCommand(GcsError, ValueError):
 
 class WaitTimeout(GcsError, TimeoutError):
     pass
+
+
+class VehicleLost(GcsError):
+    """The vehicle died or its link did while we waited on it (its bridge says so, or the bridge is gone)."""
+
+
+class ConflictingReplies(GcsError):
+    """More than one replier answered a request and they disagree: an impostor on an open bus."""
 
 
 class CommandDenied(GcsError):
@@ -153,6 +163,7 @@ class GroundStation:
         self._subscriptions: set[Subscription] = set()
         self._thread: threading.Thread | None = None
         self._opened_mono = 0.0
+        self.dropped_samples: dict[str, int] = {}  # key -> malformed samples dropped (open bus: anyone may put)
 
     # ---- lifecycle -------------------------------------------------------------------------------------
     def open(self) -> GroundStation:
@@ -227,7 +238,25 @@ class GroundStation:
             sub.deliver(RawFrame(vehicle, sample.payload.to_bytes(), bus.wall_us_from_attachment(sample.attachment)))
             return
         topic = rest[len("state/"):] if rest.startswith("state/") else rest
-        sub.deliver(Update(vehicle, topic, key, bus.decode(sample.payload), time.time(), from_query))
+        data = self._believable(key, sample.payload)
+        if data is not None:
+            sub.deliver(Update(vehicle, topic, key, data, time.time(), from_query))
+
+    def _believable(self, key: str, payload: Any) -> dict | None:
+        """The decoded sample, or None (dropped, counted, said once per key) when it is not valid JSON or not
+        shaped as samples are (asmc_link/common/payloads.py): a ground station never shows a lie or dies of one."""
+        try:
+            data = bus.decode(payload)
+            why = sample_problem(data)
+        except (ValueError, RecursionError) as e:  # UnicodeDecodeError is a ValueError
+            data, why = None, f"not JSON ({type(e).__name__})"
+        if why is None:
+            return data
+        n = self.dropped_samples.get(key, 0)
+        self.dropped_samples[key] = n + 1
+        if n == 0:
+            print(f"asmc-gcs: dropped a malformed sample on {key}: {why}", file=sys.stderr, flush=True)
+        return None
 
     @staticmethod
     def _target(target: Callable | queue.Queue | Any) -> Callable[[Any], None]:
@@ -293,14 +322,20 @@ class GroundStation:
         statuses: dict[str, dict] = {}
         if names:
             for r in self._get(bus.state_key("*", "status"), timeout=timeout):
-                if r.ok is not None:
-                    statuses[bus.split_key(r.ok.key_expr)[0]] = bus.decode(r.ok.payload)
+                if r.ok is not None and (st := self._believable(str(r.ok.key_expr), r.ok.payload)) is not None:
+                    statuses[bus.split_key(r.ok.key_expr)[0]] = st
         out = []
+        now = time.time()
+        hb_timeout = float(self.zenoh_cfg.get("heartbeat_timeout_s", 3.0))
         for n in names:
             st = statuses.get(n) or {}
+            age = status_heartbeat_age(st, now)
+            connected = st.get("connected")
+            if connected and age is not None and age > hb_timeout:
+                connected = False  # the bridge's word is old: it has not published since (frozen or dying)
             out.append({"name": n, "alive": True, "sysid": st.get("sysid"), "flight_state": st.get("flight_state"),
-                        "armed": st.get("armed"), "connected": st.get("connected"),
-                        "heartbeat_age_s": st.get("heartbeat_age_s"), "system_status": st.get("system_status"),
+                        "armed": st.get("armed"), "connected": connected,
+                        "heartbeat_age_s": age, "system_status": st.get("system_status"),
                         "link": st.get("link"), "status": st or None})
         return out
 
@@ -311,8 +346,8 @@ class GroundStation:
         end = time.monotonic() + timeout
         while True:
             for r in self._get(bus.state_key(vehicle, topic), timeout=max(0.05, end - time.monotonic())):
-                if r.ok is not None:
-                    return bus.decode(r.ok.payload)
+                if r.ok is not None and (d := self._believable(str(r.ok.key_expr), r.ok.payload)) is not None:
+                    return d
             if not self._young() or time.monotonic() >= end:
                 return None
             time.sleep(0.05)
@@ -322,17 +357,17 @@ class GroundStation:
         _check_chunk("vehicle", vehicle)
         out = {}
         for r in self._get(f"{bus.vehicle_root(vehicle)}/state/**", timeout=timeout):
-            if r.ok is not None:
-                out[bus.split_key(r.ok.key_expr)[1].removeprefix("state/")] = bus.decode(r.ok.payload)
+            if r.ok is not None and (d := self._believable(str(r.ok.key_expr), r.ok.payload)) is not None:
+                out[bus.split_key(r.ok.key_expr)[1].removeprefix("state/")] = d
         return out
 
     def latest_fleet(self, timeout: float = 1.0) -> dict[str, dict[str, dict]]:
         """Every live vehicle's latest state in one query: ``{vehicle: {topic: sample}}``."""
         out: dict[str, dict[str, dict]] = {}
         for r in self._get(f"{bus.vehicle_root('*')}/state/**", timeout=timeout):
-            if r.ok is not None:
+            if r.ok is not None and (d := self._believable(str(r.ok.key_expr), r.ok.payload)) is not None:
                 vehicle, rest = bus.split_key(r.ok.key_expr)
-                out.setdefault(vehicle, {})[rest.removeprefix("state/")] = bus.decode(r.ok.payload)
+                out.setdefault(vehicle, {})[rest.removeprefix("state/")] = d
         return out
 
     def subscribe(self, vehicle: str, topic: str, target: Callable[[Update], Any] | queue.Queue,
@@ -365,9 +400,11 @@ class GroundStation:
         return sub
 
     def wait_for(self, vehicle: str, topic: str, predicate: Callable[[dict], bool] | None = None,
-                 timeout: float = 5.0, what: str | None = None) -> dict:
+                 timeout: float = 5.0, what: str | None = None,
+                 abort: Callable[[dict], str | None] | None = None) -> dict:
         """The first sample (the bridge's latest included) for which ``predicate(data)`` is true; raises
-        ``TimeoutError`` saying what was awaited and what was last seen."""
+        ``TimeoutError`` saying what was awaited and what was last seen. ``abort(data)``: a reason to give up
+        at once (``VehicleLost``); a vehicle whose bridge liveliness goes away also ends the wait."""
         q: queue.SimpleQueue = queue.SimpleQueue()
         last = None
         n = 0
@@ -378,11 +415,17 @@ class GroundStation:
                 if left <= 0:
                     break
                 try:
-                    u = q.get(timeout=left)
+                    u = q.get(timeout=min(left, LIVENESS_CHECK_S))
                 except queue.Empty:
-                    break
+                    if not self.is_live(vehicle, timeout=0.2):
+                        raise VehicleLost(f"{vehicle} is gone from the bus (its bridge stopped) while waiting for "
+                                          f"{what or topic}") from None
+                    continue
                 n += 1
                 last = u.data
+                reason = abort(u.data) if abort is not None else None
+                if reason:
+                    raise VehicleLost(reason)
                 try:
                     ok = predicate is None or predicate(u.data)
                 except (KeyError, TypeError, ValueError):
@@ -390,7 +433,7 @@ class GroundStation:
                 if ok:
                     return u.data
         desc = what or (getattr(predicate, "__name__", "predicate") if predicate else "any sample")
-        seen = f"{n} samples, last {_short(last)}" if n else "no sample at all"
+        seen = f"{n} samples, last {_summary(last)}" if n else "no sample at all"
         raise WaitTimeout(f"timed out after {timeout:g} s waiting for {vehicle}/{topic} where {desc} "
                              f"({seen})")
 
@@ -410,6 +453,27 @@ class GroundStation:
         if not replies:
             raise self._no_reply(vehicle, what, timeout)
         return replies
+
+    @staticmethod
+    def _one_voice(replies: list[zenoh.Reply], vehicle: str, what: str) -> zenoh.Reply:
+        """The reply, when every replier says the same; ``ConflictingReplies`` when repliers disagree (on an
+        open bus anyone can serve a vehicle's key: we would rather say so than print the impostor's word)."""
+        verdicts: dict[str, str] = {}
+        for r in replies:
+            if r.ok is not None:
+                try:
+                    d = bus.decode(r.ok.payload)
+                    verdict = str(d.get("result_name", d.get("ok"))) if isinstance(d, dict) else repr(d)
+                except (ValueError, RecursionError):
+                    verdict = "malformed"
+            else:
+                verdict = "error"
+            verdicts.setdefault(str(getattr(r, "replier_id", None)), verdict)
+        if len(set(verdicts.values())) > 1:
+            raise ConflictingReplies(f"{what} on {vehicle}: {len(verdicts)} repliers disagree "
+                                     f"({', '.join(sorted(set(verdicts.values())))}); is something impersonating "
+                                     f"{vehicle} on the bus? (a locked-down bus stops that: asmc-gcs router --acl)")
+        return replies[0]
 
     def _payload(self, r: zenoh.Reply, vehicle: str, what: str) -> Any:
         """The JSON of a reply, or the matching GcsError for an error reply."""
@@ -446,7 +510,7 @@ class GroundStation:
         _check_chunk("command", name)
         timeout = timeout or self.command_timeout_s
         replies = self._request(vehicle, bus.cmd_key(vehicle, name), f"command {name}", args, timeout)
-        reply = self._payload(replies[0], vehicle, f"command {name}")
+        reply = self._payload(self._one_voice(replies, vehicle, f"command {name}"), vehicle, f"command {name}")
         if not reply.get("ok"):
             why = f" ({reply['reason']})" if reply.get("reason") else ""
             raise CommandDenied(f"command {name} on {vehicle}: {reply.get('result_name')}{why}", reply)
@@ -502,6 +566,14 @@ class GroundStation:
         return sorted(params, key=lambda p: p.get("index", 0))
 
 
+def _summary(sample: Any) -> str:
+    """A status sample as a person reads it (state, armed, link); other samples shortened."""
+    if isinstance(sample, dict) and "flight_state" in sample:
+        return (f"flight state {sample.get('flight_state')}, {'armed' if sample.get('armed') else 'disarmed'}, "
+                f"{'connected' if sample.get('connected') else 'not connected'}")
+    return _short(sample, 100)
+
+
 def _short(obj: Any, n: int = 160) -> str:
     s = repr(obj)
     return s if len(s) <= n else s[: n - 3] + "..."
@@ -520,3 +592,13 @@ def link_health(status: dict | None) -> str:
     if (link.get("bad_frames") or 0) or (link.get("seq_lost") or 0):
         return "lossy"
     return "ok"
+
+
+def status_heartbeat_age(status: dict, now_wall_s: float) -> float | None:
+    """The vehicle's heartbeat age now: what the bridge reported plus how old its report is (a bridge that
+    stopped publishing must not keep a dead vehicle's last "hb 1.02 s" alive)."""
+    age = status.get("heartbeat_age_s")
+    if not isinstance(age, (int, float)):
+        return None
+    pub = status.get("pub_wall_s")
+    return round(age + max(0.0, now_wall_s - pub), 3) if isinstance(pub, (int, float)) else age
