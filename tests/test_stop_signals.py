@@ -110,3 +110,28 @@ def test_each_vehicle_of_a_fleet_has_its_own_seed_printed_and_overridable(capsys
     proc = subprocess.run([sys.executable, "-m", "gcs", "sim", "--seeds", "1,x"], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2 and "--seeds" in proc.stderr
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["arm", "--timeout", "-1"], "--timeout"), (["arm", "--timeout", "nan"], "--timeout"),
+    (["vehicles", "--wait", "-1"], "--wait"), (["vehicles", "--wait", "nan"], "--wait"),
+    (["setpoint", "--yaw", "10"], "--yaw 10 rad"), (["setpoint", "--yaw", "200", "--deg"], "--yaw 200 deg"),
+    (["setpoint", "--roll", "1.6"], "--roll"), (["param", "set", "TKO_ALT", "nan"], "VALUE"),
+    (["watch", "--rate", "0"], "--rate"), (["takeoff", "inf"], "ALT"),
+])
+def test_vehicle_commands_check_the_users_numbers_before_sending_anything(argv, needle):
+    """Checked before any bus is opened (the endpoint here has nothing on it): exit 2 naming the flag."""
+    proc = subprocess.run([sys.executable, "-m", "gcs", *argv, "--zenoh", "tcp/127.0.0.1:9"], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert needle in proc.stderr.strip().splitlines()[-1] and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_param_values_print_at_their_float32_precision():
+    import struct
+
+    from gcs.cli.common import f32_shortest
+
+    widened = struct.unpack("<f", struct.pack("<f", 0.8))[0]
+    assert widened != 0.8 and f32_shortest(widened) == 0.8
+    assert f32_shortest(2.5) == 2.5 and f32_shortest(float("nan")) != f32_shortest(float("nan"))

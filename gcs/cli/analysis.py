@@ -8,7 +8,7 @@ import json
 import os
 import sys
 
-from gcs.cli.common import CommandError
+from gcs.cli.common import CommandError, positive
 
 
 def _csv_list(text: str) -> list[str]:
@@ -44,7 +44,7 @@ def add_compare(sub) -> None:
     p.add_argument("--ablations", action="store_true", help="fly the ASMC ablation variants instead")
     p.add_argument("--seeds", type=_seeds, default=[1, 2, 3], metavar="N,M,...", help="seeds (default 1,2,3)")
     p.add_argument("--vehicle", help="vehicle profile (paper, mambo)")
-    p.add_argument("--duration", type=float, help="simulated seconds per flight (default: the scenario's)")
+    p.add_argument("--duration", type=positive, help="simulated seconds per flight (default: the scenario's)")
     p.add_argument("--jobs", type=int, default=MAX_JOBS,
                    help=f"flights at once (default {MAX_JOBS}; each flight is two processes)")
     p.add_argument("--output-dir", help="where the study directory goes (default runs/)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import struct
 
 from asmc_link.common.config import ConfigError, load_config
 
@@ -41,3 +42,50 @@ def parse_seeds(text: str) -> list[int]:
     if not seeds or any(s < 0 for s in seeds):
         raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated integers >= 0")
     return seeds
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number") from None
+
+
+def positive(text: str) -> float:
+    """argparse type: a finite number > 0 (seconds, rates, factors); else a usage error, exit 2."""
+    v = _number(text)
+    if not (v > 0) or math.isinf(v):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number > 0")
+    return v
+
+
+def non_negative(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    v = _number(text)
+    if not (v >= 0) or math.isinf(v):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number >= 0")
+    return v
+
+
+def finite(text: str) -> float:
+    """argparse type: any finite number (NaN and inf would travel as JSON null or break the encoding)."""
+    v = _number(text)
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number")
+    return v
+
+
+def f32_shortest(v: float) -> float:
+    """A MAVLink REAL32 value as the shortest decimal that is the same float32 (0.8, not 0.800000011920929):
+    what the vehicle stores, without the float64 noise of its widening."""
+    if not isinstance(v, float) or not math.isfinite(v):
+        return v
+    try:
+        target = struct.pack("<f", v)
+    except OverflowError:
+        return v
+    for digits in range(1, 10):
+        s = float(f"{v:.{digits}g}")
+        if struct.pack("<f", s) == target:
+            return s
+    return v

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from gcs.cli.common import CommandError, _config, parse_seeds
+from gcs.cli.common import CommandError, _config, parse_seeds, positive
 from gcs.session.sim import DEFAULT_ENDPOINT, FleetError, run_sim
 
 
@@ -17,7 +17,7 @@ def add_sim(sub) -> None:
     p.add_argument("--vehicles", type=int, default=1, metavar="N", help="number of vehicles (default 1)")
     p.add_argument("--scenario", default="hover-short",
                    help="scenario loaded for mission-start (name or YAML path; default hover-short)")
-    p.add_argument("--speed", type=float, help="real-time speed factor (default run.speed)")
+    p.add_argument("--speed", type=positive, help="real-time speed factor (default run.speed)")
     p.add_argument("--zenoh", default=None, metavar="ENDPOINT",
                    help=f"Zenoh endpoint the GCS session listens on (default {DEFAULT_ENDPOINT})")
     p.add_argument("--connect", action="store_true",

@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from gcs.cli.common import CommandError
+from gcs.cli.common import CommandError, f32_shortest, finite, non_negative, positive
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -79,7 +79,7 @@ def add_bus_args(p: argparse.ArgumentParser, vehicle: bool = True, timeout: bool
     if vehicle:
         g.add_argument("--vehicle", metavar="NAME", help="vehicle name (default: the only live vehicle)")
     if timeout:
-        g.add_argument("--timeout", type=float, metavar="S",
+        g.add_argument("--timeout", type=positive, metavar="S",
                        help="seconds to wait for the vehicle's answer (default: the bridge's worst case)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
@@ -182,7 +182,7 @@ def add_vehicles(sub) -> None:
              "Every vehicle whose bridge is live on the bus, with its latest status (a GCS that joins late "
              "sees them at once: the bridges answer with their latest samples).")
     add_bus_args(p, vehicle=False, timeout=False)
-    p.add_argument("--wait", type=float, default=1.0, metavar="S",
+    p.add_argument("--wait", type=non_negative, default=1.0, metavar="S",
                    help="how long to look for vehicles (default 1 s)")
     p.set_defaults(func=cmd_vehicles)
 
@@ -260,7 +260,7 @@ def _run_command(args: argparse.Namespace, name: str, payload: dict, wait=None, 
 
 def _add_wait(p: argparse.ArgumentParser, what: str, default_timeout: float = 20.0) -> None:
     p.add_argument("--wait", action="store_true", help=f"then wait until {what}")
-    p.add_argument("--wait-timeout", type=float, default=default_timeout, metavar="S",
+    p.add_argument("--wait-timeout", type=positive, default=default_timeout, metavar="S",
                    help=f"seconds for --wait (default {default_timeout:g})")
 
 
@@ -286,7 +286,7 @@ def cmd_disarm(args):
 
 def add_takeoff(sub) -> None:
     p = _sub(sub, "takeoff", "take off to ALT metres (MAV_CMD_NAV_TAKEOFF); the vehicle must be armed")
-    p.add_argument("altitude", type=float, nargs="?", metavar="ALT",
+    p.add_argument("altitude", type=finite, nargs="?", metavar="ALT",
                    help="metres above home (default: the vehicle's takeoff altitude)")
     _add_wait(p, "the takeoff is complete (flight state flying)")
     add_bus_args(p)
@@ -350,10 +350,10 @@ def add_setpoint(sub) -> None:
                               "SET_ATTITUDE_TARGET)",
              "Set the altitude and/or attitude setpoint while flying. The vehicle checks it against its geofence "
              "and tilt limit; a rejected setpoint exits 1 with the vehicle's reason and changes nothing.")
-    p.add_argument("--alt", type=float, metavar="M", help="altitude, metres above home")
-    p.add_argument("--roll", type=float, metavar="R", help="roll angle (rad, or deg with --deg)")
-    p.add_argument("--pitch", type=float, metavar="P", help="pitch angle (rad, or deg with --deg)")
-    p.add_argument("--yaw", type=float, metavar="Y", help="yaw angle (rad, or deg with --deg; default: current)")
+    p.add_argument("--alt", type=finite, metavar="M", help="altitude, metres above home")
+    p.add_argument("--roll", type=finite, metavar="R", help="roll angle (rad, or deg with --deg)")
+    p.add_argument("--pitch", type=finite, metavar="P", help="pitch angle (rad, or deg with --deg)")
+    p.add_argument("--yaw", type=finite, metavar="Y", help="yaw angle (rad, or deg with --deg; default: current)")
     p.add_argument("--deg", action="store_true", help="angles in degrees")
     _add_wait(p, "the altitude is within 0.05 m of --alt")
     add_bus_args(p)
@@ -369,6 +369,15 @@ def cmd_setpoint(args):
         val = getattr(args, k)
         if val is not None:
             payload[f"{k}_rad"] = conv(val)
+    # checked as the user gave them, before they are encoded (a yaw of 10 rad would travel as a quaternion
+    # and arrive wrapped to -2.57: the vehicle's [-pi, pi] check could never see it)
+    unit = "deg" if args.deg else "rad"
+    for k, limit, what in (("roll", math.pi / 2, "(-pi/2, pi/2)"), ("pitch", math.pi / 2, "(-pi/2, pi/2)"),
+                           ("yaw", math.pi, "[-pi, pi]")):
+        rad = payload.get(f"{k}_rad")
+        if rad is not None and (abs(rad) > limit or (limit < math.pi and abs(rad) == limit)):
+            raise VehicleCommandError(f"--{k} {getattr(args, k):g} {unit}: expected an angle in {what} rad"
+                                      + (" (+-90 deg)" if limit < math.pi else " (+-180 deg)"), EXIT_USAGE)
     if not payload:
         raise VehicleCommandError("give at least one of --alt, --roll, --pitch, --yaw", EXIT_USAGE)
 
@@ -434,7 +443,7 @@ def add_param(sub) -> None:
     pset = ps.add_parser("set", help="set one parameter (in flight too); exits 1 if the vehicle keeps another "
                                      "value", epilog=EPILOG)
     pset.add_argument("name", metavar="NAME")
-    pset.add_argument("value", type=float, metavar="VALUE")
+    pset.add_argument("value", type=finite, metavar="VALUE")
     add_bus_args(pset)
     pset.set_defaults(func=cmd_param_set)
 
@@ -443,6 +452,7 @@ def cmd_param_list(args):
     with ground_station(args) as gs:
         v = pick_vehicle(gs, args)
         params = gs.param_list(v, timeout=args.timeout or 30.0)
+    params = [_shortest(p) for p in params]
     if args.filter:
         params = [p for p in params if p["name"].startswith(args.filter)]
     if args.json:
@@ -461,10 +471,19 @@ def cmd_param_list(args):
     return 0
 
 
+def _shortest(p: dict) -> dict:
+    """A parameter reply with REAL32 values at their float32 precision (f32_shortest)."""
+    real32 = p.get("type_name", "MAV_PARAM_TYPE_REAL32") in ("MAV_PARAM_TYPE_REAL32", None)
+    if real32 and isinstance(p.get("value"), float):
+        return {**p, "value": f32_shortest(p["value"])}
+    return p
+
+
 def cmd_param_get(args):
     with ground_station(args) as gs:
         v = pick_vehicle(gs, args)
         p = gs.param_get(v, args.name, timeout=args.timeout)
+    p = _shortest(p)
     emit(args, {"vehicle": v, **p}, f"{v}: {p['name']} = {p['value']:.6g}" if isinstance(p["value"], float)
          else f"{v}: {p['name']} = {p['value']}")
     return 0
@@ -474,6 +493,7 @@ def cmd_param_set(args):
     with ground_station(args) as gs:
         v = pick_vehicle(gs, args)
         p = gs.param_set(v, args.name, args.value, timeout=args.timeout)
+    p = _shortest(p)
     emit(args, {"vehicle": v, **p}, f"{v}: {p['name']} = {p['value']:.6g}")
     return 0
 
@@ -487,8 +507,8 @@ def add_watch(sub) -> None:
     p.add_argument("name", nargs="?", metavar="VEHICLE", help="vehicle name (default: the only live vehicle)")
     p.add_argument("--all", action="store_true", help="every live vehicle")
     p.add_argument("--once", action="store_true", help="one snapshot (after the first samples) and exit")
-    p.add_argument("--duration", type=float, metavar="S", help="exit after S seconds")
-    p.add_argument("--rate", type=float, default=10.0, metavar="HZ", help="refresh rate (default 10 Hz)")
+    p.add_argument("--duration", type=positive, metavar="S", help="exit after S seconds")
+    p.add_argument("--rate", type=positive, default=10.0, metavar="HZ", help="refresh rate (default 10 Hz)")
     add_bus_args(p, timeout=False)
     p.set_defaults(func=cmd_watch)
 
@@ -516,7 +536,7 @@ def add_record(sub) -> None:
              "Ctrl-C or after --duration.")
     p.add_argument("name", nargs="?", metavar="VEHICLE", help="vehicle name (default: the only live vehicle)")
     p.add_argument("--output", "-o", required=True, metavar="DIR", help="directory to write (created)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--duration", type=positive, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     add_bus_args(p, timeout=False)
     p.set_defaults(func=cmd_record)
 
