@@ -1,6 +1,6 @@
 """External disturbances on the plant: the paper's channel sinusoids and timed force/torque events.
 
-Channel disturbances (PAPER_NOTES section 3) are added to the channel accelerations,
+Channel disturbances (docs/paper.md, section 6) are added to the channel accelerations,
 d_i(t) = amplitude sin(omega t + phase):
 - z: up acceleration, m/s^2 -> NED force (0, 0, -m d_z) with the plant mass;
 - phi, theta, psi: rad/s^2 about body x, y, z -> body torque I_axis d with the plant inertia, so the angular

@@ -1,4 +1,4 @@
-"""Simulator side of the HIL link (PX4 simulator convention, DESIGN.md section 3).
+"""Simulator side of the HIL link (PX4 simulator convention, docs/architecture.md, section 3).
 
 Per step k the simulator sends one datagram (DISTANCE_SENSOR and HIL_STATE_QUATERNION when due, then
 HIL_SENSOR with time_usec = k * step). In lockstep it then waits for the HIL_ACTUATOR_CONTROLS answering

@@ -1,4 +1,5 @@
-"""The simulator's ground truth on the Zenoh bus (`asmc/<vehicle>/sim/truth`, DESIGN.md section 4; SITL only).
+"""The simulator's ground truth on the Zenoh bus (`asmc/<vehicle>/sim/truth`; SITL only; docs/architecture.md,
+section 5).
 
 Published from the simulation loop at `run.truth_rate_hz` of vehicle time when the simulator is started with
 `--bus`; the bridge never sees it (it is not MAVLink), so tests and the watch can compare estimate and truth.

@@ -418,7 +418,7 @@ def test_tanh_switching_is_smooth():
         assert rough[kind, "tanh"] < 0.02 * PAPER.u_max_phi
 
 
-# The paper's study per channel (PAPER_NOTES section 3): plant inertia 1.5x nominal, d = 0.7 sin(0.5 t)
+# The paper's study per channel (docs/paper.md, section 6): plant inertia 1.5x nominal, d = 0.7 sin(0.5 t)
 # (0.7 sin(t) on z), 60 s of the paper's references. Yaw: the stated 0.7 rad/s^2 exceeds the yaw authority,
 # so it flies 0.07 sin(0.5 t) (see test_yaw_disturbance_is_infeasible).
 PAPER_STUDY = {
@@ -447,7 +447,7 @@ def test_paper_study_recommended_gains(ch):
 
 
 def test_yaw_disturbance_is_infeasible():
-    """PAPER_NOTES section 4: the yaw authority of the plant is below the paper's 0.7 rad/s^2 disturbance."""
+    """docs/paper.md, section 7: the yaw authority of the plant is below the paper's 0.7 rad/s^2 disturbance."""
     plant = PAPER.scaled(inertia_scale=1.5)
     assert plant.yaw_arm_m / plant.izz_kg_m2 * plant.u_max_psi < 0.7
     assert PAPER.yaw_arm_m / PAPER.izz_kg_m2 * PAPER.u_max_psi < 0.7

@@ -1,9 +1,9 @@
 """Malformed and hostile input on every listening socket of a vehicle, during a real-time hover.
 
-The sockets (DESIGN.md sections 2-4): the controller's HIL port (the simulator sends there), the controller's GCS
-link (an ephemeral socket that sends to links.gcs_port and answers whoever talks to it: the test binds the GCS
-port, learns the link's address from its telemetry and reads SYS_STATUS there with pymavlink), the bridge's API
-port (the vehicle's MAVLink comes in there) and the bridge's Zenoh queryables (cmd/*, param/*).
+The sockets (docs/architecture.md, sections 2-5): the controller's HIL port (the simulator sends there), the
+controller's GCS link (an ephemeral socket that sends to links.gcs_port and answers whoever talks to it: the test
+binds the GCS port, learns the link's address from its telemetry and reads SYS_STATUS there with pymavlink), the
+bridge's API port (the vehicle's MAVLink comes in there) and the bridge's Zenoh queryables (cmd/*, param/*).
 
 Every datagram sent here is either built by pymavlink (valid frames, also valid frames from strangers) or is a
 pymavlink frame corrupted on purpose (truncated, bad CRC, length byte changed, unknown message id, random

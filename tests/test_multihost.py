@@ -1,4 +1,4 @@
-"""The ground station and a vehicle on two hosts, each behind its own Zenoh router (DESIGN.md section 8).
+"""The ground station and a vehicle on two hosts, each behind its own Zenoh router (docs/architecture.md, section 5).
 
 Two network namespaces made by the test stand for the two machines: ``asmc-veh-<r>`` (simulator, controller,
 bridge in real time, the bridge a Zenoh client of the vehicle's router) and ``asmc-gcs-<r>`` (the GCS router

@@ -1,4 +1,4 @@
-"""The Zenoh bus of asmc-link (DESIGN.md section 4): sessions, key names, JSON payloads.
+"""The Zenoh bus of asmc-link (docs/architecture.md, section 5): sessions, key names, JSON payloads.
 
 Key space, per vehicle name ``<v>`` (``mambo<i+1>`` unless configured)::
 
@@ -111,7 +111,7 @@ def make_config(zenoh_cfg: dict, mode_override: str | None = None) -> zenoh.Conf
 
     A peer with no listen endpoint listens on ``tcp/127.0.0.1:<any free port>``: other peers learn it by
     gossip through the peer they connect to, so every process on the machine reaches every other one
-    directly while nothing binds beyond loopback (DESIGN.md section 2). A secured peer (``tls.root_ca``,
+    directly while nothing binds beyond loopback (docs/architecture.md, section 2). A secured peer (``tls.root_ca``,
     ``tls.cert`` or ``user`` set) with no listen endpoint runs as a Zenoh *client* of the router instead: a
     listener of its own would let local processes past the router's authentication and access control, and
     a Zenoh 1.9+ router no longer forwards between peers that are not linked to each other (failover

@@ -1,4 +1,4 @@
-"""Tracking and control-effort metrics of a flight (the paper's Section V-A; PAPER_NOTES.md section 3).
+"""Tracking and control-effort metrics of a flight (the paper's Section V-A; docs/paper.md, section 5).
 
 The contract, per channel c in (z, phi, theta, psi), over the N samples k of a window, sample period dt:
 
@@ -19,7 +19,7 @@ empty window) is None.
 Sections of the result: ``full`` (all samples), ``window`` (samples with t >= t_start_s, when given: excludes
 an initial transient), ``segments`` (per channel, per constant-reference segment, when change times are
 given). ``paper_table4()`` gives the paper's Table 4 for side-by-side display; the paper's absolute numbers
-cannot be reproduced as defined (PAPER_NOTES section 4): compare rankings and ratios.
+cannot be reproduced as defined (docs/paper.md, section 7): compare rankings and ratios.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""`asmc-gcs report`: the paper's figures from run directories (DESIGN.md section 6).
+"""`asmc-gcs report`: the paper's figures from run directories (docs/architecture.md, section 6).
 
 One run directory (``telemetry.csv``, ``config.yaml``, ``metrics.json``) gets ``RUN/plots/*.png`` in the
 layout of the paper's Figs. 6-17 (and Figs. 20-26 for altitude-only scenarios such as the experiments

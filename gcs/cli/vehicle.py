@@ -1,4 +1,4 @@
-"""The vehicle commands of `asmc-gcs`, all through the Zenoh bus (DESIGN.md sections 4 and 5):
+"""The vehicle commands of `asmc-gcs`, all through the Zenoh bus (docs/architecture.md, section 5):
 ``vehicles``, ``watch``, ``arm``, ``disarm``, ``takeoff``, ``land``, ``setpoint``, ``mission-start``,
 ``param list|get|set``, ``command`` (any command the bridge serves), ``record``, ``router``, and ``sim``.
 

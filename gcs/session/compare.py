@@ -7,7 +7,7 @@ the noise; only the controller (or the variant's ``--set`` list) differs.
 
 The study directory ``<output-dir>/<time>-compare-<scenario>/`` (``-ablation-`` for ablations) holds:
 
-- ``<label>-seed<N>/``: one run directory per flight (DESIGN.md section 6, with its own plots/);
+- ``<label>-seed<N>/``: one run directory per flight (docs/architecture.md, section 6, with its own plots/);
 - ``metrics.json``: per label per seed the run's ``tracking.full`` metrics, and per label the mean and the
   sample standard deviation (ddof = 1; 0 for one seed) over the seeds, the ratios label / baseline (ASMC,
   or the ablation baseline) for ours and for the paper's Table 4;
@@ -17,7 +17,7 @@ The study directory ``<output-dir>/<time>-compare-<scenario>/`` (``-ablation-`` 
 
 Metrics are those of ``gcs.analysis.metrics`` over the mission (``tracking.full``), on ground truth against the
 reference, effort on the saturated input u_sat. The paper's absolute numbers cannot be reproduced as defined
-(PAPER_NOTES section 4): read the ratios and the ranking.
+(docs/paper.md, section 7): read the ratios and the ranking.
 """
 
 from __future__ import annotations
@@ -444,7 +444,7 @@ def write_table(data: dict, path: Path) -> None:
     for n in data.get("notes", []):
         lines.append(f"- note: {n}")
     if data["kind"] == "compare":
-        lines += ["- the paper's Table 4 numbers cannot be reproduced as defined (PAPER_NOTES section 4: a 0.5 m "
+        lines += ["- the paper's Table 4 numbers cannot be reproduced as defined (docs/paper.md, section 7: a 0.5 m "
                   "step from rest alone gives an altitude RMSE far above 0.0045): compare the ratios and the "
                   "ranking, not the absolute values. The paper's column [13] ("
                   + PAPER_TABLE4_LABELS["ref13"].removeprefix("[13] ") + ") is shown beside our fts."]

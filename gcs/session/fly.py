@@ -209,9 +209,9 @@ def print_metrics(metrics: dict, console) -> None:
 
 
 def open_bus(endpoint: str, zenoh_cfg: dict | None = None):
-    """A GroundStation for a fly session: listening on ``endpoint`` (DESIGN.md: the GCS listens, the others
-    connect), or, when something already listens there (a running `asmc-gcs sim`, a router), connected to it.
-    Returns (GroundStation, hosting)."""
+    """A GroundStation for a fly session: listening on ``endpoint`` (docs/architecture.md, section 2: the GCS
+    listens, the others connect), or, when something already listens there (a running `asmc-gcs sim`, a router),
+    connected to it. Returns (GroundStation, hosting)."""
     from gcs.station.client import GroundStation
 
     base = {k: v for k, v in (zenoh_cfg or {}).items() if k not in ("listen", "connect")}

@@ -1,6 +1,6 @@
 """`asmc-gcs sim`: N simulated vehicles on the bus, like PX4's `make px4_sitl` or ArduPilot's `sim_vehicle.py`.
 
-Instance i (DESIGN.md section 2): sysid i+1, name ``mambo<i+1>``, HIL port 4560+i, API port 14540+i, GCS
+Instance i (docs/architecture.md, section 2): sysid i+1, name ``mambo<i+1>``, HIL port 4560+i, API port 14540+i, GCS
 port 14550. Each vehicle is three processes: ``python -m sitl`` (real time, forever), ``python -m
 asmc_link.onboard`` (``run.autostart=false``: it waits on the ground for arm and commands) and its own
 ``python -m asmc_link.bridge`` (one bridge per vehicle, as the bridge's docstring recommends: its liveliness
