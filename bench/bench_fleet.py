@@ -10,7 +10,7 @@ sensors left, sitl/link.py ``SimLink.poll``; ``late_steps`` = pacing overruns, `
 controller.log: ``steps``). ``ok`` (and so the answer) uses the whole run, start-up, arming and take-off
 included; ``hover_missed_pct`` counts the hover window alone, from the counters each simulator puts in its
 ``sim/truth`` samples. CPU: utime + stime of every child from /proc/<pid>/stat over the hover window, divided by
-the window's wall time and N (1.0 = one core). Bridges run at nice 5 (gcs/processes.py ``NICENESS``).
+the window's wall time and N (1.0 = one core). Bridges run at nice 5 (gcs/session/processes.py ``NICENESS``).
 
 Startup correction: the simulator starts its real-time clock before it opens its Zenoh session for the ground
 truth (sitl/sim.py ``run``: ``RealTimeClock`` is made before ``TruthPublisher``), so the first

@@ -1,4 +1,4 @@
-"""Random search over one controller's gains on a scenario flown in one process (gcs/inprocess.py's loop).
+"""Random search over one controller's gains on a scenario flown in one process (gcs/session/inprocess.py's loop).
 
     python bench/tune_gains.py --controller asmc --runs 400 --seed 0 [--rounds 3] [--scenario paper-study]
                                [--sim-seed 1] [--base FILE.json] [--space FILE.json] [--out FILE.jsonl]

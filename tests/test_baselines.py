@@ -1,7 +1,7 @@
 """The two baselines: 'fts' (adaptive backstepping fast terminal SMC, reconstruction of the paper's [13]) and
 'pid' (cascaded PID like the MathWorks Parrot Minidrone flight controller).
 
-Closed loops fly the real Simulator and Autopilot objects in one process (gcs/inprocess.py) on the real
+Closed loops fly the real Simulator and Autopilot objects in one process (gcs/session/inprocess.py) on the real
 estimator, and once through the real processes (`asmc-gcs fly`).
 """
 

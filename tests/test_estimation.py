@@ -5,7 +5,7 @@ rates, specific force either as on a gimbal ("rig": R^T (a - g), the model the f
 quadrotor in flight ("thrust": only the thrust, along body -z, so a tilt does not show in the accelerometer;
 the horizontal motion is ignored) or as a quadrotor in flight with linear body drag ("drag": thrust plus
 -c R^T v on body x, y, the horizontal velocity integrated from it, and an optical-flow velocity sensor).
-The last part runs the in-process flight loop (gcs/inprocess.py) on the paper's study.
+The last part runs the in-process flight loop (gcs/session/inprocess.py) on the paper's study.
 """
 
 from __future__ import annotations
@@ -707,7 +707,7 @@ def test_invalid_flow_samples_are_rejected_and_counted(accel_flight):
 
 
 def test_paper_study_in_process_estimates_track_truth():
-    """The closed loop (gcs/inprocess.py: the same Simulator and Autopilot as the real processes) on the
+    """The closed loop (gcs/session/inprocess.py: the same Simulator and Autopilot as the real processes) on the
     paper's 60 s study: the controller flies on the estimate, sustained tilts of 0.5-0.8 rad, up to ~50 m/s."""
 
     from asmc_link.common.config import load_config

@@ -1,9 +1,9 @@
 """Sensor faults (config faults.sensors, sitl/sensor_faults.py), the estimator gating and coasting through them,
-the health monitor (asmc_link/health.py) and the sensor-loss failsafe (controller.failsafe.sensor_*).
+the health monitor (asmc_link/onboard/health.py) and the sensor-loss failsafe (controller.failsafe.sensor_*).
 
 End-to-end behaviour flies the real processes (`asmc-gcs fly`, lockstep) and reads the run back: telemetry.csv,
 the controller's `stats` line (estimator and health counters) and the STATUSTEXTs in flight.tlog. Estimator
-convergence runs in one process (gcs/inprocess.py, the same Simulator and Autopilot objects)."""
+convergence runs in one process (gcs/session/inprocess.py, the same Simulator and Autopilot objects)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""MAVLink 2 signing on the GCS link and in the bridge (asmc_link/signing.py), through the real processes.
+"""MAVLink 2 signing on the GCS link and in the bridge (asmc_link/common/signing.py), through the real processes.
 
 A rejected frame gets no answer, so "rejected" is shown by ordering, not by waiting: the hostile frame is sent
 first, then a signed probe from the ground station; the vehicle serves its socket in order, so once the probe's

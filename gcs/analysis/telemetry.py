@@ -1,5 +1,5 @@
 """After a flight: join the controller's onboard log and the simulator's ground truth into telemetry.csv and
-compute metrics.json (definitions in asmc_link/metrics.py)."""
+compute metrics.json (definitions in gcs/analysis/metrics.py)."""
 
 from __future__ import annotations
 

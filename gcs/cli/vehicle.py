@@ -523,7 +523,7 @@ def add_router(sub) -> None:
     p = _sub(sub, "router", "run a Zenoh router for vehicles and ground stations on several machines",
              "A Zenoh session in router mode (asmc-gcs router; zenohd with the same keys does the same). Point "
              "each process's zenoh.connect at it. Ctrl-C stops it. A locked-down bus: --tls-cert/--tls-key "
-             "(--mtls), --users, --acl (formats in gcs/router.py and the README).")
+             "(--mtls), --users, --acl (formats in gcs/station/router.py and the README).")
     from gcs.station.router import add_arguments
 
     add_arguments(p)
