@@ -1,4 +1,4 @@
-"""The vehicle commands of `asmc-gcs`, all through the Zenoh bus (DESIGN.md sections 4 and 5):
+"""The vehicle commands of `asmc-gcs`, all through the Zenoh bus (docs/architecture.md, section 5):
 ``vehicles``, ``watch``, ``arm``, ``disarm``, ``takeoff``, ``land``, ``setpoint``, ``mission-start``,
 ``param list|get|set``, ``command`` (any command the bridge serves), ``record``, ``router``, and ``sim``.
 
@@ -555,7 +555,7 @@ def add_router(sub) -> None:
     p = _sub(sub, "router", "run a Zenoh router for vehicles and ground stations on several machines",
              "A Zenoh session in router mode (asmc-gcs router; zenohd with the same keys does the same). Point "
              "each process's zenoh.connect at it. Ctrl-C stops it. A locked-down bus: --tls-cert/--tls-key "
-             "(--mtls), --users, --acl (formats in gcs/router.py and the README).")
+             "(--mtls), --users, --acl (formats in gcs/station/router.py and the README).")
     from gcs.station.router import add_arguments
 
     add_arguments(p)
