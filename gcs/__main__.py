@@ -8,6 +8,7 @@ import sys
 
 from asmc_link.common.signals import install_stop_handlers
 from gcs.cli import analysis as commands_analysis
+from gcs.cli import campaign as commands_campaign
 from gcs.cli import certs, commands
 from gcs.cli import vehicle as commands_vehicle
 from gcs.cli.common import CommandError
@@ -21,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands_analysis.add_report(sub)
     commands_vehicle.add_vehicle_commands(sub)
     certs.add_certs(sub)
+    commands_campaign.add_commands(sub)
     return ap
 
 
