@@ -1,0 +1,248 @@
+"""`campaign report DIR` and `campaign export DIR`.
+
+Statistics (over the flights that completed; a crashed flight has no meaningful RMSE):
+- per controller and metric: mean with a 95 % Student t-interval, mean +- t_{0.975, n-1} s / sqrt(n)
+  (scipy.stats.t); n = 1 gives no interval;
+- success rate: complete / all flights of the controller, with the outcome counts;
+- paired comparisons of every pair of controllers on the flights they share (same scenario, seed, draw and
+  sampled values: paired by construction, see spec.py): mean difference, the paired t-test
+  (scipy.stats.ttest_rel) and the Wilcoxon signed-rank test (scipy.stats.wilcoxon), two-sided p-values;
+- figures (matplotlib, Agg): a box plot per metric across controllers, and each metric against each sampled
+  numeric parameter;
+- the worst flights per controller (by the campaign's rank metric, failures first) with the `asmc-gcs fly`
+  command that replays each.
+Written to DIR/report/report.md, report.json and the PNGs.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from itertools import combinations
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs.campaign.flight import METRIC_COLUMNS
+from gcs.campaign.store import FIELDS, open_existing
+
+REPORT_METRICS = ("z_rmse", "z_iae", "attitude_rmse", "attitude_iae", "phi_ce", "theta_ce", "psi_ce", "z_ce")
+
+
+def mean_ci95(x: np.ndarray) -> tuple[float, float | None, float | None]:
+    """Mean and the 95 % t-interval (None, None for fewer than 2 values)."""
+    from scipy import stats
+
+    m = float(np.mean(x))
+    if x.size < 2:
+        return m, None, None
+    half = float(stats.t.ppf(0.975, x.size - 1) * np.std(x, ddof=1) / math.sqrt(x.size))
+    return m, m - half, m + half
+
+
+def paired(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
+    """Paired t-test and Wilcoxon signed-rank on a - b (None where undefined: n < 2, all differences 0)."""
+    from scipy import stats
+
+    d = a - b
+    out: dict[str, Any] = {"n": int(d.size), "mean_diff": float(np.mean(d)) if d.size else None,
+                           "t_p": None, "wilcoxon_p": None}
+    if d.size >= 2 and np.any(d != 0):
+        out["t_p"] = float(stats.ttest_rel(a, b).pvalue)
+        try:
+            out["wilcoxon_p"] = float(stats.wilcoxon(a, b).pvalue)
+        except ValueError:
+            pass
+    return out
+
+
+def analyse(rows: list[dict], rank_metric: str, worst_n: int) -> dict[str, Any]:
+    """The report's numbers from the store's rows."""
+    controllers = sorted({r["controller"] for r in rows})
+    rep: dict[str, Any] = {"flights": len(rows), "controllers": {}, "paired": [], "worst": {},
+                           "ci": "95 % Student t-interval", "tests": "paired t-test and Wilcoxon signed-rank"}
+    ok = [r for r in rows if r["outcome"] == "complete"]
+    for c in controllers:
+        mine = [r for r in rows if r["controller"] == c]
+        good = [r for r in ok if r["controller"] == c]
+        outcomes: dict[str, int] = {}
+        for r in mine:
+            outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+        stats = {}
+        for m in REPORT_METRICS:
+            x = np.array([r["metrics"][m] for r in good if r["metrics"].get(m) is not None], dtype=float)
+            if x.size:
+                mean, lo, hi = mean_ci95(x)
+                stats[m] = {"n": int(x.size), "mean": mean, "ci95": [lo, hi]}
+        rep["controllers"][c] = {"flights": len(mine), "success_rate": len(good) / len(mine) if mine else 0.0,
+                                 "outcomes": outcomes, "metrics": stats}
+        col = rank_metric.replace(".", "_")
+        bad = [r for r in mine if r["outcome"] != "complete"]
+        worst = bad + sorted([r for r in good if r["metrics"].get(col) is not None],
+                             key=lambda r: -r["metrics"][col])
+        rep["worst"][c] = [{"flight_key": r["flight_key"], "outcome": r["outcome"], "reason": r["reason"],
+                            rank_metric: r["metrics"].get(col), "run_dir": r["run_dir"] if r["kept"] else None,
+                            "replay": r["replay"]} for r in worst[:worst_n]]
+    by_pair: dict[tuple[str, str], dict[str, dict]] = {}
+    for r in ok:
+        key = (r["scenario"], json.dumps([r["seed"], r["draw"], r["sampled"]], sort_keys=True))
+        by_pair.setdefault(key, {})[r["controller"]] = r
+    for a, b in combinations(controllers, 2):
+        both = [v for v in by_pair.values() if a in v and b in v]
+        for m in REPORT_METRICS:
+            xa = np.array([v[a]["metrics"][m] for v in both if v[a]["metrics"].get(m) is not None
+                           and v[b]["metrics"].get(m) is not None], dtype=float)
+            xb = np.array([v[b]["metrics"][m] for v in both if v[a]["metrics"].get(m) is not None
+                           and v[b]["metrics"].get(m) is not None], dtype=float)
+            rep["paired"].append({"a": a, "b": b, "metric": m, **paired(xa, xb)})
+    return rep
+
+
+def _fmt(v: float | None) -> str:
+    return "-" if v is None else f"{v:.4g}"
+
+
+def markdown(rep: dict[str, Any]) -> str:
+    lines = [f"# Campaign report ({rep['flights']} flights)", "",
+             f"Means over completed flights with the {rep['ci']}; paired tests: {rep['tests']} (two-sided).", "",
+             "| controller | flights | success | outcomes | " + " | ".join(REPORT_METRICS) + " |",
+             "|---" * (4 + len(REPORT_METRICS)) + "|"]
+    for c, d in rep["controllers"].items():
+        cells = []
+        for m in REPORT_METRICS:
+            s = d["metrics"].get(m)
+            if s is None:
+                cells.append("-")
+            else:
+                lo, hi = s["ci95"]
+                cells.append(_fmt(s["mean"]) + ("" if lo is None else f" [{_fmt(lo)}, {_fmt(hi)}]"))
+        oc = ", ".join(f"{k} {v}" for k, v in sorted(d["outcomes"].items()))
+        lines.append(f"| {c} | {d['flights']} | {d['success_rate']:.0%} | {oc} | " + " | ".join(cells) + " |")
+    lines += ["", "## Paired comparisons (a - b on the same seeds and draws)", "",
+              "| a | b | metric | n | mean a-b | t-test p | Wilcoxon p |", "|---|---|---|---|---|---|---|"]
+    for p in rep["paired"]:
+        lines.append(f"| {p['a']} | {p['b']} | {p['metric']} | {p['n']} | {_fmt(p['mean_diff'])} | "
+                     f"{_fmt(p['t_p'])} | {_fmt(p['wilcoxon_p'])} |")
+    lines += ["", "## Worst flights", ""]
+    for c, ws in rep["worst"].items():
+        for w in ws:
+            lines.append(f"- {c} `{w['flight_key']}` {w['outcome']}"
+                         + (f" ({w['reason']})" if w["reason"] else "")
+                         + f", run dir {w['run_dir'] or 'removed'}: `{w['replay']}`")
+    if rep.get("figures"):
+        lines += ["", "## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in rep["figures"]]
+    return "\n".join(lines) + "\n"
+
+
+def draw_figures(rows: list[dict], out: Path) -> list[str]:
+    """Box plot per metric across controllers; each metric against each numeric sampled parameter."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in rows if r["outcome"] == "complete"]
+    controllers = sorted({r["controller"] for r in ok})
+    files = []
+    for m in REPORT_METRICS:
+        data = [[r["metrics"][m] for r in ok if r["controller"] == c and r["metrics"].get(m) is not None]
+                for c in controllers]
+        if not any(data):
+            continue
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        ax.boxplot(data, tick_labels=controllers)
+        ax.set_title(m)
+        fig.tight_layout()
+        f = out / f"box_{m}.png"
+        fig.savefig(f, dpi=90)
+        plt.close(fig)
+        files.append(str(f))
+    params = sorted({k for r in ok for k, v in r["sampled"].items()
+                     if isinstance(v, (int, float)) and not isinstance(v, bool)})
+    for p in params:
+        for m in ("z_rmse", "attitude_rmse"):
+            fig, ax = plt.subplots(figsize=(5, 3.5))
+            for c in controllers:
+                pts = [(r["sampled"][p], r["metrics"][m]) for r in ok if r["controller"] == c
+                       and p in r["sampled"] and r["metrics"].get(m) is not None]
+                if pts:
+                    ax.scatter(*zip(*pts, strict=True), label=c, s=12)
+            ax.set_xlabel(p)
+            ax.set_ylabel(m)
+            ax.legend(fontsize=7)
+            fig.tight_layout()
+            f = out / f"{m}_vs_{p}.png"
+            fig.savefig(f, dpi=90)
+            plt.close(fig)
+            files.append(str(f))
+    return files
+
+
+def write_report(campaign_dir: Path, worst_n: int = 5, figures: bool = True, echo: bool = True,
+                 console=None) -> dict[str, Any]:
+    """Analyse DIR's database and write DIR/report/ (report.md, report.json, PNGs); print the markdown."""
+    store = open_existing(campaign_dir)
+    try:
+        rows = store.rows()
+        meta = store.meta()
+    finally:
+        store.close()
+    rank_metric = "attitude.rmse"
+    spec_path = meta.get("spec_path")
+    if spec_path and Path(spec_path).exists() and meta.get("kind", "campaign") == "campaign":
+        try:
+            import yaml  # type: ignore[import-untyped]
+
+            rank_metric = (yaml.safe_load(Path(spec_path).read_text()) or {}).get("rank_metric", rank_metric)
+        except (OSError, ValueError):
+            pass
+    rep = analyse(rows, rank_metric, worst_n)
+    rep["campaign"] = meta
+    out = Path(campaign_dir) / "report"
+    out.mkdir(exist_ok=True)
+    if figures and rows:
+        rep["figures"] = draw_figures(rows, out)
+    (out / "report.json").write_text(json.dumps(rep, indent=1, default=float) + "\n")
+    md = markdown(rep)
+    (out / "report.md").write_text(md)
+    if echo:
+        print(md, file=sys.stdout)
+        print(f"report written to {out}", file=sys.stderr)
+    return rep
+
+
+def export(campaign_dir: Path, csv_path: str | None = None, parquet_path: str | None = None) -> int:
+    """The flights table flat (sampled values as ``p_<key>`` columns, metrics as columns) to CSV and/or
+    Parquet; returns the number of rows."""
+    store = open_existing(campaign_dir)
+    try:
+        rows = store.rows()
+    finally:
+        store.close()
+    pkeys = sorted({k for r in rows for k in r["sampled"]})
+    names = [f for f in FIELDS if f != "sampled"] + [f"p_{k}" for k in pkeys] + list(METRIC_COLUMNS)
+    flat = [{**{f: r[f] for f in FIELDS if f != "sampled"}, **{f"p_{k}": r["sampled"].get(k) for k in pkeys},
+             **{c: r["metrics"].get(c) for c in METRIC_COLUMNS}} for r in rows]
+    if parquet_path:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        cols = {n: [f.get(n) for f in flat] for n in names}
+        for n in cols:  # a mixed column (a choice of numbers and names) as text
+            kinds = {type(v) for v in cols[n] if v is not None}
+            if len(kinds) > 1 and not kinds <= {int, float}:
+                cols[n] = [None if v is None else str(v) for v in cols[n]]
+        pq.write_table(pa.table(cols), parquet_path)
+    if csv_path:
+        fh = sys.stdout if csv_path == "-" else open(csv_path, "w", newline="")  # noqa: SIM115
+        try:
+            w = csv.DictWriter(fh, fieldnames=names)
+            w.writeheader()
+            w.writerows(flat)
+        finally:
+            if fh is not sys.stdout:
+                fh.close()
+    return len(rows)
