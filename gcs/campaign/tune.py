@@ -1,0 +1,313 @@
+"""`asmc-gcs tune`: Optuna TPE over one controller's gains, trials asked on the driver (ask/tell) and flown as
+Dask tasks on the campaign engine; the study lives in the campaign directory's SQLite file (Optuna RDB storage
+``sqlite:///DIR/campaign.sqlite``), next to the flights table, so a rerun resumes it.
+
+Objective, per trial, the mean over the tune file's seeds (the same seeds for every controller: they come from
+the file, never from the controller) of
+
+    J = sum_ch RMSE_ch / reference_ch  +  effort_weight * sum_ch CSA_ch / u_max_ch     (ch = z, phi, theta, psi)
+
+RMSE on ground truth against the reference over the mission (metrics.json); CSA = mean |saturated command|,
+normalised by the vehicle profile's channel limit u_max_* (so effort is duration-free and unitless). A flight
+that is not ``complete`` (crashed, fence, failsafe, timeout) scores FAILED_J.
+
+Search spaces: those of the former random search bench/tune_gains.py (SPACES below, copied unchanged): each
+gain log-uniform in [lo, hi] (uniform when lo = 0), theta tied to phi. Not carried over from it: the ASMC
+adaptation-mechanism check (Pi rising and falling in every segment) and the narrowing rounds; TPE replaces
+the rounds, the mechanism check is still only in bench/tune_gains.py, which therefore stays.
+
+A trial left RUNNING by a killed tune is re-asked with the same gains (enqueued) and marked failed; its
+flights that finished are in the flights table under the same keys and are not flown again.
+
+Tune file (YAML; a campaign file's ``tune:`` section is read the same way)::
+
+    scenario: hover-short
+    seeds: [1, 2]
+    duration_s: 4.0
+    reference: {z: 0.05, phi: 0.05, theta: 0.05, psi: 0.2}   # m, rad, rad, rad
+    effort_weight: 0.1
+    set: {run.hil_timeout_ms: 5}
+    space: {vary: {z: {lam: [0.5, 20.0]}}, tie: {theta: phi}}  # optional: default SPACES[controller]
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml  # type: ignore[import-untyped]
+
+from asmc_link.common.config import ConfigError, load_config
+from gcs.campaign.spec import Flight, format_value
+
+CH4 = ("z", "phi", "theta", "psi")
+FAILED_J = 100.0
+DEFAULT_REFERENCE = {"z": 0.05, "phi": 0.05, "theta": 0.05, "psi": 0.2}
+TUNE_KEYS = {"scenario", "seeds", "duration_s", "reference", "effort_weight", "set", "space"}
+
+# bench/tune_gains.py's spaces: {"vary": {channel: {gain: [lo, hi]}}, "tie": {"theta": "phi"}}
+SPACES: dict[str, dict] = {
+    "asmc": {  # pi_min fixed at 0.01; alpha > 1/2 (Theorem 1) and kappa > 0.01 (kappa Pi above Pi dt)
+        "vary": {
+            "z": {"lam": [0.5, 20.0], "alpha": [1.0, 150.0], "beta": [1.0, 150.0], "pi_bar": [3.0, 300.0],
+                  "kappa": [0.03, 1.0], "pi0": [0.1, 10.0], "boundary_layer": [0.01, 0.3]},
+            "phi": {"lam": [0.3, 10.0], "alpha": [1.0, 150.0], "beta": [1.0, 150.0], "pi_bar": [3.0, 300.0],
+                    "kappa": [0.03, 1.0], "pi0": [0.1, 10.0], "boundary_layer": [0.01, 0.3]},
+            "psi": {"lam": [0.1, 10.0], "alpha": [0.6, 30.0], "beta": [0.3, 30.0], "pi_bar": [1.0, 100.0],
+                    "kappa": [0.03, 1.0], "pi0": [0.02, 1.0], "boundary_layer": [0.01, 0.3]},
+        },
+        "tie": {"theta": "phi"},
+    },
+    "smc": {
+        "vary": {
+            "z": {"lam": [0.3, 20.0], "k": [0.2, 50.0], "boundary_layer": [0.005, 0.5]},
+            "phi": {"lam": [0.3, 10.0], "k": [0.2, 50.0], "boundary_layer": [0.005, 0.5]},
+            "psi": {"lam": [0.05, 3.0], "k": [0.02, 3.0], "boundary_layer": [0.005, 0.5]},
+        },
+        "tie": {"theta": "phi"},
+    },
+    "fts": {  # q = 0.6, r = 0.5, eps = 0.01 fixed by hand
+        "vary": {
+            "z": {"c1": [0.3, 2.0], "a": [0.5, 2.5], "b": [0.05, 1.0], "k1": [1.0, 8.0], "k2": [0.1, 3.0],
+                  "gamma": [1.0, 40.0], "sigma": [0.003, 0.1], "rho0": [0.3, 2.0], "boundary_layer": [0.02, 0.2]},
+            "phi": {"gamma": [0.5, 20.0], "sigma": [0.003, 0.1], "rho0": [0.2, 1.5],
+                    "boundary_layer": [0.02, 0.2], "k1": [2.0, 8.0], "c1": [0.5, 1.2], "a": [0.6, 1.3]},
+            "psi": {"gamma": [0.05, 2.0], "sigma": [0.01, 0.3], "boundary_layer": [0.02, 0.2]},
+        },
+        "tie": {"theta": "phi"},
+    },
+    "pid": {
+        "vary": {
+            "z": {"k_outer": [2.0, 12.0], "rate_max": [0.4, 2.0], "kp": [5.0, 25.0], "ki": [1.0, 25.0]},
+            "phi": {"k_outer": [1.0, 6.0], "rate_max": [0.5, 3.0], "kp": [8.0, 50.0], "ki": [0.5, 15.0],
+                    "kd": [0.0, 0.1]},
+            "psi": {"k_outer": [0.2, 3.0], "rate_max": [0.1, 1.0], "kp": [0.5, 6.0], "ki": [0.05, 0.8],
+                    "i_max": [0.03, 0.3]},
+        },
+        "tie": {"theta": "phi"},
+    },
+}
+
+
+class TuneError(Exception):
+    """A bad tune file or option: one line."""
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """What a tune study flies and scores."""
+
+    controller: str
+    scenario: str
+    seeds: tuple[int, ...]
+    duration_s: float | None
+    reference: tuple[tuple[str, float], ...]
+    effort_weight: float
+    sets: tuple[str, ...]
+    space: tuple[tuple[str, str, float, float], ...]  # (channel, gain, lo, hi)
+    tie: tuple[tuple[str, str], ...]  # (channel, copies channel)
+    sampler_seed: int
+    source: str
+
+    @property
+    def spec_hash(self) -> str:
+        blob = json.dumps([self.controller, self.scenario, self.seeds, self.duration_s, self.reference,
+                           self.effort_weight, self.sets, self.space, self.tie, self.sampler_seed])
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def gains(self, params: dict[str, float]) -> tuple[tuple[str, Any], ...]:
+        """Trial params {"z.lam": v} as the sorted (config key, value) pairs a flight sets, ties applied."""
+        out = {f"controller.{self.controller}.channels.{k}": float(v) for k, v in params.items()}
+        for dst, src in self.tie:
+            for k, v in params.items():
+                ch, g = k.split(".", 1)
+                if ch == src:
+                    out[f"controller.{self.controller}.channels.{dst}.{g}"] = float(v)
+        return tuple(sorted(out.items()))
+
+    def flights(self, params: dict[str, float], runner: str) -> list[Flight]:
+        g = self.gains(params)
+        return [Flight(self.scenario, self.controller, s, 0, g, self.sets, self.duration_s, runner)
+                for s in self.seeds]
+
+
+def load_tune(controller: str, path: str | None = None, scenario: str | None = None,
+              seeds: list[int] | None = None, duration_s: float | None = None, sampler_seed: int = 0) -> TuneSpec:
+    """The tune file (optional) with the command line's options over it, validated through the config loader."""
+    data: dict[str, Any] = {}
+    src = path or "tune"
+    if path:
+        try:
+            raw = yaml.safe_load(Path(path).read_text()) or {}
+        except OSError as e:
+            raise TuneError(f"{path}: cannot read: {e.strerror or e}") from None
+        except yaml.YAMLError as e:
+            raise TuneError(f"{path}: not YAML: {str(e).splitlines()[0]}") from None
+        if not isinstance(raw, dict):
+            raise TuneError(f"{path}: expected a mapping")
+        data = raw.get("tune", raw) if isinstance(raw.get("tune"), dict) else raw
+        data = {k: v for k, v in data.items() if k in TUNE_KEYS or "tune" not in raw}
+        unknown = sorted(set(data) - TUNE_KEYS)
+        if unknown:
+            raise TuneError(f"{path}: unknown tune key {unknown[0]!r}; expected one of {', '.join(sorted(TUNE_KEYS))}")
+    space = data.get("space") or SPACES.get(controller)
+    if space is None:
+        raise TuneError(f"{src}: no search space for controller {controller!r} (known: {', '.join(sorted(SPACES))}); "
+                        f"give one under space:")
+    scenario = scenario or data.get("scenario", "hover-short")
+    seeds = seeds or data.get("seeds", [1])
+    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
+        raise TuneError(f"{src}: seeds: expected a list of integers >= 0, got {seeds!r}")
+    dur = duration_s if duration_s is not None else data.get("duration_s")
+    if dur is not None and (not isinstance(dur, (int, float)) or dur <= 0):
+        raise TuneError(f"{src}: duration_s: expected seconds > 0, got {dur!r}")
+    ref = {**DEFAULT_REFERENCE, **(data.get("reference") or {})}
+    if set(ref) != set(CH4) or not all(isinstance(v, (int, float)) and v > 0 for v in ref.values()):
+        raise TuneError(f"{src}: reference: expected {{z, phi, theta, psi}} > 0, got {ref!r}")
+    ew = data.get("effort_weight", 0.1)
+    if not isinstance(ew, (int, float)) or ew < 0:
+        raise TuneError(f"{src}: effort_weight: expected a number >= 0, got {ew!r}")
+    sets = tuple(f"{k}={format_value(v)}" for k, v in (data.get("set") or {}).items())
+    rows = []
+    try:
+        for ch, gs in space["vary"].items():
+            for g, (lo, hi) in gs.items():
+                if not lo < hi or lo < 0:
+                    raise TuneError(f"{src}: space.vary.{ch}.{g}: expected 0 <= low < high, got [{lo}, {hi}]")
+                rows.append((str(ch), str(g), float(lo), float(hi)))
+        tie = tuple(sorted((str(d), str(s)) for d, s in (space.get("tie") or {}).items()))
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise TuneError(f"{src}: space: expected {{vary: {{channel: {{gain: [low, high]}}}}, tie: {{...}}}}") \
+            from None
+    spec = TuneSpec(controller, scenario, tuple(seeds), float(dur) if dur else None,
+                    tuple(sorted((k, float(v)) for k, v in ref.items())), float(ew), sets, tuple(rows), tie,
+                    sampler_seed, src)
+    mid = {f"{ch}.{g}": (lo + hi) / 2 for ch, g, lo, hi in spec.space}
+    try:
+        for f in spec.flights(mid, "processes")[:1]:
+            load_config(f.scenario, overrides=f.overrides())
+    except ConfigError as e:
+        raise TuneError(f"{src}: {str(e).removeprefix('config error: ')}") from None
+    return spec
+
+
+def flight_score(row: dict, spec: TuneSpec, u_max: dict[str, float]) -> float:
+    """J of one flight (module docstring)."""
+    m = row["metrics"]
+    if row["outcome"] != "complete" or any(m.get(f"{c}_rmse") is None for c in CH4):
+        return FAILED_J
+    ref = dict(spec.reference)
+    j = sum(m[f"{c}_rmse"] / ref[c] for c in CH4)
+    if spec.effort_weight:
+        j += spec.effort_weight * sum((m.get(f"{c}_csa") or 0.0) / u_max[c] for c in CH4)
+    return float(j)
+
+
+def run_tune(engine, spec: TuneSpec, store, campaign_dir: Path, n_trials: int, in_process: bool = False,
+             timeout_s: float | None = None, retries: int = 1, show_progress: bool = True,
+             console=None) -> dict[str, Any]:
+    """Until the study has ``n_trials`` finished trials: ask (up to one trial per worker in the air), fly its
+    seeds as Dask tasks, tell the mean J. Returns the best trial and the --set lines for its gains."""
+    import optuna
+    from distributed import as_completed
+    from optuna.distributions import FloatDistribution
+    from optuna.trial import TrialState
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    runner = "in-process" if in_process else "processes"
+    storage = f"sqlite:///{store.path}"
+    sampler = optuna.samplers.TPESampler(seed=spec.sampler_seed, constant_liar=True)
+    study = optuna.create_study(study_name=f"tune-{spec.controller}-{spec.spec_hash}", storage=storage,
+                                direction="minimize", sampler=sampler, load_if_exists=True)
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):  # left by a killed tune
+        study.enqueue_trial(t.params)
+        study.tell(t.number, state=TrialState.FAIL)
+    dists = {f"{ch}.{g}": FloatDistribution(lo, hi, log=lo > 0) for ch, g, lo, hi in spec.space}
+    cfg = load_config(spec.scenario)
+    prof = cfg["vehicle"]["profiles"][cfg["vehicle"]["profile"]]
+    u_max = {c: float(prof[f"u_max_{c}" if c != "z" else "u_max_z_n"]) for c in CH4}
+    finished = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+    done_rows = {r["flight_key"]: r for r in store.rows()}
+    width = max(1, engine.n_workers // len(spec.seeds) + (1 if engine.n_workers % len(spec.seeds) else 0))
+    ac = as_completed()
+    fut_of: dict[Any, tuple[int, Flight]] = {}
+    trials: dict[int, dict[str, Any]] = {}
+    t0 = time.monotonic()
+    flown = 0
+
+    def tell_if_done(num: int) -> None:
+        nonlocal finished
+        tr = trials[num]
+        if len(tr["scores"]) == len(spec.seeds):
+            study.tell(tr["trial"], sum(tr["scores"]) / len(tr["scores"]))
+            finished += 1
+            del trials[num]
+
+    def launch() -> None:
+        t = study.ask(dists)
+        trials[t.number] = {"trial": t, "scores": []}
+        for f in spec.flights(t.params, runner):
+            if f.key in done_rows:
+                trials[t.number]["scores"].append(flight_score(done_rows[f.key], spec, u_max))
+            else:
+                fut = engine.submit(f, str(campaign_dir), timeout_s, retries)
+                fut_of[fut] = (t.number, f)
+                ac.add(fut)
+        tell_if_done(t.number)
+
+    cols = [TextColumn(f"tune {spec.controller}"), BarColumn(), TextColumn("{task.completed}/{task.total} trials"),
+            TextColumn("best {task.fields[best]}"), TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn()]
+    from gcs.campaign.engine import failed_row
+
+    with Progress(*cols, console=console, disable=not show_progress) as bar:
+        task = bar.add_task("tune", total=n_trials, completed=min(finished, n_trials), best="-")
+        while finished + len(trials) < n_trials and len(trials) < width:
+            launch()
+        while trials:
+            fut = next(ac)
+            num, f = fut_of.pop(fut)
+            try:
+                row = fut.result()
+            except Exception as e:  # noqa: BLE001 - a failed flight scores FAILED_J
+                row = failed_row(f, str(campaign_dir), f"{type(e).__name__}: {e}")
+            fut.release()
+            store.add(row)
+            done_rows[row["flight_key"]] = row
+            flown += 1
+            trials[num]["scores"].append(flight_score(row, spec, u_max))
+            tell_if_done(num)
+            while finished + len(trials) < n_trials and len(trials) < width:
+                launch()
+            try:
+                best = f"{study.best_value:.4g}"
+            except ValueError:
+                best = "-"
+            bar.update(task, completed=min(finished, n_trials), best=best)
+    best_t = study.best_trial
+    gains = spec.gains(best_t.params)
+    res = {"controller": spec.controller, "study": study.study_name, "storage": storage, "trials": finished,
+           "flights_flown": flown, "wall_s": round(time.monotonic() - t0, 3), "best_trial": best_t.number,
+           "objective": best_t.value, "params": best_t.params,
+           "set": [f"{k}={format_value(v)}" for k, v in gains], "seeds": list(spec.seeds),
+           "scenario": spec.scenario}
+    (Path(campaign_dir) / "best.json").write_text(json.dumps(res, indent=1) + "\n")
+    return res
+
+
+def best_gains_yaml(res: dict[str, Any]) -> str:
+    """The best gains as a --config overlay."""
+    out: dict[str, Any] = {}
+    for item in res["set"]:
+        k, v = item.split("=", 1)
+        node = out
+        parts = k.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = float(v)
+    return yaml.safe_dump(copy.deepcopy(out), sort_keys=True)
