@@ -222,10 +222,28 @@ def _list_of_str(src: str, key: str, v: Any) -> tuple[str, ...]:
     return tuple(v)
 
 
+def packaged_campaigns() -> list[str]:
+    """Names of the shipped campaign files (asmc_link/data/campaigns/*.yaml)."""
+    from importlib import resources
+
+    d = resources.files("asmc_link") / "data" / "campaigns"
+    return sorted(f.name[:-5] for f in d.iterdir() if f.name.endswith(".yaml"))
+
+
+def resolve(path: str | Path) -> Path:
+    """A campaign file path, or the name of a shipped one (``compare-controllers``, ``robustness``)."""
+    p = Path(path)
+    if not p.exists() and p.suffix == "" and str(path) in packaged_campaigns():
+        from importlib import resources
+
+        return Path(str(resources.files("asmc_link") / "data" / "campaigns" / f"{path}.yaml"))
+    return p
+
+
 def load_spec(path: str | Path) -> CampaignSpec:
     """Parse and validate a campaign file (every flight's configuration through the real config loader).
     Raises SpecError with one line."""
-    p = Path(path)
+    p = resolve(path)
     src = str(p)
     try:
         data = yaml.safe_load(p.read_text())
@@ -291,8 +309,9 @@ def _config_error(src: str, e: ConfigError) -> SpecError:
 
 
 def validate_configs(spec: CampaignSpec) -> None:
-    """Every key and value through ``load_config(scenario, overrides=...)``: first each parameter's example
-    values alone (so the message names the parameter), then every flight's full override list."""
+    """Every key and value through ``load_config(scenario, overrides=...)`` (the loader's own schema and range
+    checks): first each parameter's example values alone (so the message names the parameter), then the full
+    override list of one flight per scenario, controller and draw."""
     src = spec.path
     for sc in spec.scenarios:
         try:
@@ -305,7 +324,11 @@ def validate_configs(spec: CampaignSpec) -> None:
                     load_config(sc, overrides=[*spec.sets, f"{prm.key}={format_value(v)}"])
                 except ConfigError as e:
                     raise SpecError(f"{src}: params.{prm.key}: {str(e).removeprefix('config error: ')}") from None
-    for f in spec.flights():
+    seen: set[tuple[str, str, int]] = set()
+    for f in spec.flights():  # the seed changes no key or range: one flight per scenario, controller and draw
+        if (f.scenario, f.controller, f.draw) in seen:
+            continue
+        seen.add((f.scenario, f.controller, f.draw))
         try:
             load_config(f.scenario, overrides=f.overrides())
         except ConfigError as e:
