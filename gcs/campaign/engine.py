@@ -37,7 +37,7 @@ class EngineError(Exception):
 class Engine:
     """A Dask client on a LocalCluster (``scheduler`` None) or on an existing scheduler."""
 
-    def __init__(self, scheduler: str | None = None, n_workers: int | None = None, connect_timeout_s: float = 5.0):
+    def __init__(self, scheduler: str | None = None, n_workers: int | None = None, connect_timeout_s: float = 3.0):
         import dask
         from distributed import Client, LocalCluster
 
@@ -52,7 +52,7 @@ class Engine:
             n = n_workers or os.cpu_count() or 1
             try:
                 self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                            dashboard_address=None, silence_logs=logging.ERROR)
+                                            dashboard_address=":0", silence_logs=logging.ERROR)
             except (OSError, TimeoutError) as e:
                 raise EngineError(f"cannot start a local Dask cluster: {e}", status=1) from None
             self.client = Client(self.cluster)

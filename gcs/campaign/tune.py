@@ -222,9 +222,17 @@ def run_tune(engine, spec: TuneSpec, store, campaign_dir: Path, n_trials: int, i
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     runner = "in-process" if in_process else "processes"
     storage = f"sqlite:///{store.path}"
-    sampler = optuna.samplers.TPESampler(seed=spec.sampler_seed, constant_liar=True)
-    study = optuna.create_study(study_name=f"tune-{spec.controller}-{spec.spec_hash}", storage=storage,
-                                direction="minimize", sampler=sampler, load_if_exists=True)
+    name = f"tune-{spec.controller}-{spec.spec_hash}"
+    # The sampler's seed advances with the trials already in the study: a resumed study reseeded with the same
+    # seed would draw its random start-up trials again (the same gains, flights found in the table, nothing
+    # learnt). Deterministic for a given history, which is all a resume can promise.
+    try:
+        n_before = len(optuna.load_study(study_name=name, storage=storage).trials)
+    except KeyError:
+        n_before = 0
+    sampler = optuna.samplers.TPESampler(seed=spec.sampler_seed + n_before, constant_liar=True)
+    study = optuna.create_study(study_name=name, storage=storage, direction="minimize", sampler=sampler,
+                                load_if_exists=True)
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):  # left by a killed tune
         study.enqueue_trial(t.params)
         study.tell(t.number, state=TrialState.FAIL)
