@@ -1,6 +1,7 @@
 """`asmc-gcs campaign run|report|export` and `asmc-gcs tune`: many flights on Dask, one SQLite file per
-campaign directory (gcs/campaign/). Exit status: 0 done, 1 a flight or the engine failed, 2 a bad campaign
-file, option or database, 3 the scheduler is unreachable, 130 interrupted."""
+campaign directory (gcs/campaign/). Exit status: 0 every flight has its row (crashed flights are results, in
+the table), 1 the local cluster could not start, 2 a bad campaign file, option or database (nothing flown),
+3 the scheduler is unreachable, 130 interrupted (finished rows kept: run again to resume)."""
 
 from __future__ import annotations
 
