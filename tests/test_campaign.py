@@ -294,3 +294,10 @@ def test_tune_resumes_from_its_database(tmp_path, engine2):
     assert r2["trials"] == 4 and r2["flights_flown"] == 1  # the first three came from the study
     best = json.loads((tmp_path / "best.json").read_text())
     assert best["objective"] == r2["objective"] and any("channels.theta" in s for s in best["set"])
+
+
+def test_hung_flight_is_a_timeout_and_leaves_no_process(tmp_path):
+    f = Flight("hover-short", "asmc", 1, 0, (), (), 2.0, "processes")
+    row = fly_flight(f, str(tmp_path), timeout_s=0.2)  # killed by the watchdog long before it can finish
+    assert row["outcome"] == "timeout"
+    assert not leftover_processes(str(tmp_path))

@@ -150,8 +150,7 @@ def load_tune(controller: str, path: str | None = None, scenario: str | None = N
             raise TuneError(f"{path}: not YAML: {str(e).splitlines()[0]}") from None
         if not isinstance(raw, dict):
             raise TuneError(f"{path}: expected a mapping")
-        data = raw.get("tune", raw) if isinstance(raw.get("tune"), dict) else raw
-        data = {k: v for k, v in data.items() if k in TUNE_KEYS or "tune" not in raw}
+        data = raw["tune"] if isinstance(raw.get("tune"), dict) else raw  # a campaign file's tune section
         unknown = sorted(set(data) - TUNE_KEYS)
         if unknown:
             raise TuneError(f"{path}: unknown tune key {unknown[0]!r}; expected one of {', '.join(sorted(TUNE_KEYS))}")
