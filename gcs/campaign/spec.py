@@ -196,6 +196,8 @@ def _param(src: str, key: str, body: Any) -> Param:
     if kind in ("choice", "grid"):
         if not isinstance(a, list) or not a:
             raise SpecError(f"{where}: {kind} expects a non-empty list of values, got {a!r}")
+        if kind == "grid" and len({json.dumps(x, default=str) for x in a}) != len(a):
+            raise SpecError(f"{where}: grid {a!r} repeats a value (the same flights twice)")
         return Param(key, kind, tuple(a))
     if isinstance(a, dict):  # {low, high} / {mean, std}
         names = ("mean", "std") if kind == "normal" else ("low", "high")
@@ -219,6 +221,8 @@ def _list_of_str(src: str, key: str, v: Any) -> tuple[str, ...]:
         v = [v]
     if not isinstance(v, list) or not v or not all(isinstance(x, str) and x for x in v):
         raise SpecError(f"{src}: {key}: expected a non-empty list of names, got {v!r}")
+    if len(set(v)) != len(v):
+        raise SpecError(f"{src}: {key}: {v!r} repeats a name (the same flights twice)")
     return tuple(v)
 
 
