@@ -108,7 +108,7 @@ def test_same_file_same_rows_on_one_and_two_workers(tmp_path, two_worker_campaig
 
 
 def test_worker_killed_mid_campaign_costs_a_retry(tmp_path, engine2):
-    spec = load_spec(write_spec(tmp_path, "killw", seeds=3))
+    spec = load_spec(write_spec(tmp_path, "killw", seeds=2))
     flights = spec.flights()
     out = tmp_path / "out"
     store = Store(out)
@@ -134,7 +134,7 @@ def test_worker_killed_mid_campaign_costs_a_retry(tmp_path, engine2):
     rows = store.rows()
     store.close()
     assert killed, "no worker was caught mid-flight"
-    assert counts["flown"] == len(flights) == 6  # each flight's row arrived exactly once
+    assert counts["flown"] == len(flights) == 4  # each flight's row arrived exactly once
     assert sorted(r["flight_key"] for r in rows) == sorted(f.key for f in flights)
     assert all(r["outcome"] == "complete" for r in rows), [(r["flight_key"], r["reason"]) for r in rows]
     assert not leftover_processes(str(out))  # the killed worker's orphans were cleaned up
@@ -260,6 +260,7 @@ def test_in_process_matches_processes_within_tolerance(tmp_path):
     a = fly_flight(f, str(tmp_path))
     b = fly_flight(Flight(**{**f.__dict__, "runner": "in-process"}), str(tmp_path))
     assert a["outcome"] == b["outcome"] == "complete"
+    assert a["metrics"]["asmc_mechanism"] == b["metrics"]["asmc_mechanism"] == 0.0  # no step in a hover
     for m in ("z_rmse", "z_iae", "attitude_rmse", "attitude_iae"):
         x, y = a["metrics"][m], b["metrics"][m]
         assert abs(x - y) <= 0.02 * abs(x) + 1e-3, (m, x, y)

@@ -37,7 +37,9 @@ TOUCH_AFTER_S = 3.0
 CHANNELS = ("z", "phi", "theta", "psi", "attitude")
 METRICS = ("rmse", "iae", "ise", "max_abs_e", "cse", "csa", "ce")
 METRIC_COLUMNS = tuple(f"{c}_{m}" for c in CHANNELS for m in METRICS) + ("est_attitude_rms_rad",
-                                                                         "est_altitude_rms_m")
+                                                                         "est_altitude_rms_m", "asmc_mechanism")
+RISE_MIN = 1.5  # the ASMC's adaptation mechanism (paper Remark 2), as bench/tune_gains.py checks it
+FALL_MAX = 0.5
 
 
 def free_udp_ports(k: int, host: str = "127.0.0.1") -> list[int]:
@@ -98,13 +100,36 @@ def kill_flight_processes(run_dir: Path) -> int:
     return n
 
 
-def classify(result: dict, cfg: dict, run_dir: Path, timed_out: bool) -> tuple[str, str | None]:
-    """The outcome class and a one-line reason (module docstring)."""
+def adaptation_mechanism(tel: dict[str, np.ndarray] | None, cfg: dict) -> float | None:
+    """ASMC only: 1.0 if in every reference segment of every channel the adaptive gain Pi rises after the step
+    (peak >= RISE_MIN x its value at the step) and ends the segment well below its peak (<= FALL_MAX x peak),
+    else 0.0 (bench/tune_gains.py's requirement); None for other controllers or without telemetry."""
+    if tel is None or cfg["controller"]["type"] != "asmc":
+        return None
+    mission = tel["state"] == float(FlightState.MISSION)
+    if mission.sum() < 2:
+        return None
+    t = tel["t_s"][mission] - tel["t_s"][mission][0]
+    for ch in ("z", "phi", "theta", "psi"):
+        g_all = tel[f"gain_{ch}"][mission]
+        ts = [float(p[0]) for p in cfg["scenario"]["references"][ch]] + [float(t[-1]) + 1.0]
+        for a, b in zip(ts[:-1], ts[1:], strict=True):
+            m = (t >= a) & (t < b)
+            if m.sum() < 2:
+                continue
+            g = g_all[m]
+            if not (g.max() >= RISE_MIN * g[0] and g[-1] <= FALL_MAX * g.max()):
+                return 0.0
+    return 1.0
+
+
+def classify(result: dict, cfg: dict, run_dir: Path, timed_out: bool,
+             tel: dict[str, np.ndarray] | None = None) -> tuple[str, str | None]:
+    """The outcome class and a one-line reason (module docstring); ``tel`` the joined telemetry, if read."""
     if timed_out:
         return "timeout", result.get("error")
     if result.get("status", 1) != 0 or "metrics" not in result:
         return "crashed", result.get("error") or result.get("telemetry_error") or "no metrics"
-    tel = _telemetry(run_dir)
     tr = result["metrics"]["tracking"]["full"]
     if not all(math.isfinite(tr[c]["rmse"]) for c in ("z", "attitude")):
         return "crashed", "metrics not finite"
@@ -228,7 +253,10 @@ def fly_flight(flight: Flight, campaign_dir: str, timeout_s: float | None = None
             done.set()
         timed_out_flag = timed_out.is_set()
     wall_s = time.monotonic() - wall0
-    outcome, reason = classify(result, cfg, run_dir, timed_out_flag)
+    tel = _telemetry(run_dir) if "metrics" in result else None
+    outcome, reason = classify(result, cfg, run_dir, timed_out_flag, tel)
+    metrics = flat_metrics(result.get("metrics"))
+    metrics["asmc_mechanism"] = adaptation_mechanism(tel, cfg)
     try:
         from distributed import get_worker
 
@@ -239,4 +267,4 @@ def fly_flight(flight: Flight, campaign_dir: str, timeout_s: float | None = None
             "seed": flight.seed, "draw": flight.draw, "sampled": dict(flight.sampled), "config_hash": chash,
             "runner": flight.runner, "outcome": outcome, "reason": reason, "status": int(result.get("status", 1)),
             "wall_s": round(wall_s, 4), "worker": worker, "run_dir": str(run_dir),
-            "metrics": flat_metrics(result.get("metrics")), "replay": flight.replay()}
+            "metrics": metrics, "replay": flight.replay()}

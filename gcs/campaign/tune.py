@@ -9,12 +9,14 @@ the file, never from the controller) of
 
 RMSE on ground truth against the reference over the mission (metrics.json); CSA = mean |saturated command|,
 normalised by the vehicle profile's channel limit u_max_* (so effort is duration-free and unitless). A flight
-that is not ``complete`` (crashed, fence, failsafe, timeout) scores FAILED_J.
+that is not ``complete`` (crashed, fence, failsafe, timeout) scores FAILED_J. For the ASMC a flight whose
+adaptation mechanism fails (flight.adaptation_mechanism: Pi rises >= 1.5x after each step and ends <= 0.5x
+its peak, in every segment) adds ``mechanism_penalty`` (default 1 for asmc, as bench/tune_gains.py ranks).
 
-Search spaces: those of the former random search bench/tune_gains.py (SPACES below, copied unchanged): each
-gain log-uniform in [lo, hi] (uniform when lo = 0), theta tied to phi. Not carried over from it: the ASMC
-adaptation-mechanism check (Pi rising and falling in every segment) and the narrowing rounds; TPE replaces
-the rounds, the mechanism check is still only in bench/tune_gains.py, which therefore stays.
+Search spaces: those of the random search bench/tune_gains.py (SPACES below, copied unchanged): each gain
+log-uniform in [lo, hi] (uniform when lo = 0), theta tied to phi. TPE replaces its narrowing rounds and
+per-channel re-centring; its --base/--space JSON inputs are the tune file's ``space`` here. bench/tune_gains.py
+stays: README's published gains cite it and its objective (unnormalised RMSE sum) differs from this one.
 
 A trial left RUNNING by a killed tune is re-asked with the same gains (enqueued) and marked failed; its
 flights that finished are in the flights table under the same keys and are not flown again.
@@ -26,6 +28,7 @@ Tune file (YAML; a campaign file's ``tune:`` section is read the same way)::
     duration_s: 4.0
     reference: {z: 0.05, phi: 0.05, theta: 0.05, psi: 0.2}   # m, rad, rad, rad
     effort_weight: 0.1
+    mechanism_penalty: 1.0                                     # asmc only (default 1 for asmc, else 0)
     set: {run.hil_timeout_ms: 5}
     space: {vary: {z: {lam: [0.5, 20.0]}}, tie: {theta: phi}}  # optional: default SPACES[controller]
 """
@@ -48,7 +51,7 @@ from gcs.campaign.spec import Flight, format_value
 CH4 = ("z", "phi", "theta", "psi")
 FAILED_J = 100.0
 DEFAULT_REFERENCE = {"z": 0.05, "phi": 0.05, "theta": 0.05, "psi": 0.2}
-TUNE_KEYS = {"scenario", "seeds", "duration_s", "reference", "effort_weight", "set", "space"}
+TUNE_KEYS = {"scenario", "seeds", "duration_s", "reference", "effort_weight", "mechanism_penalty", "set", "space"}
 
 # bench/tune_gains.py's spaces: {"vary": {channel: {gain: [lo, hi]}}, "tie": {"theta": "phi"}}
 SPACES: dict[str, dict] = {
@@ -108,6 +111,7 @@ class TuneSpec:
     duration_s: float | None
     reference: tuple[tuple[str, float], ...]
     effort_weight: float
+    mechanism_penalty: float
     sets: tuple[str, ...]
     space: tuple[tuple[str, str, float, float], ...]  # (channel, gain, lo, hi)
     tie: tuple[tuple[str, str], ...]  # (channel, copies channel)
@@ -117,7 +121,8 @@ class TuneSpec:
     @property
     def spec_hash(self) -> str:
         blob = json.dumps([self.controller, self.scenario, self.seeds, self.duration_s, self.reference,
-                           self.effort_weight, self.sets, self.space, self.tie, self.sampler_seed])
+                           self.effort_weight, self.mechanism_penalty, self.sets, self.space, self.tie,
+                           self.sampler_seed])
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def gains(self, params: dict[str, float]) -> tuple[tuple[str, Any], ...]:
@@ -171,6 +176,9 @@ def load_tune(controller: str, path: str | None = None, scenario: str | None = N
     ew = data.get("effort_weight", 0.1)
     if not isinstance(ew, (int, float)) or ew < 0:
         raise TuneError(f"{src}: effort_weight: expected a number >= 0, got {ew!r}")
+    mp = data.get("mechanism_penalty", 1.0 if controller == "asmc" else 0.0)
+    if not isinstance(mp, (int, float)) or mp < 0:
+        raise TuneError(f"{src}: mechanism_penalty: expected a number >= 0, got {mp!r}")
     sets = tuple(f"{k}={format_value(v)}" for k, v in (data.get("set") or {}).items())
     rows = []
     try:
@@ -184,7 +192,7 @@ def load_tune(controller: str, path: str | None = None, scenario: str | None = N
         raise TuneError(f"{src}: space: expected {{vary: {{channel: {{gain: [low, high]}}}}, tie: {{...}}}}") \
             from None
     spec = TuneSpec(controller, scenario, tuple(seeds), float(dur) if dur else None,
-                    tuple(sorted((k, float(v)) for k, v in ref.items())), float(ew), sets, tuple(rows), tie,
+                    tuple(sorted((k, float(v)) for k, v in ref.items())), float(ew), float(mp), sets, tuple(rows), tie,
                     sampler_seed, src)
     mid = {f"{ch}.{g}": (lo + hi) / 2 for ch, g, lo, hi in spec.space}
     try:
@@ -204,6 +212,8 @@ def flight_score(row: dict, spec: TuneSpec, u_max: dict[str, float]) -> float:
     j = sum(m[f"{c}_rmse"] / ref[c] for c in CH4)
     if spec.effort_weight:
         j += spec.effort_weight * sum((m.get(f"{c}_csa") or 0.0) / u_max[c] for c in CH4)
+    if spec.mechanism_penalty and m.get("asmc_mechanism") == 0.0:
+        j += spec.mechanism_penalty
     return float(j)
 
 
