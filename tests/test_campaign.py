@@ -152,7 +152,7 @@ def _ppid(pid: int) -> int:
 
 
 def test_campaign_killed_then_rerun_flies_only_the_missing(tmp_path, engine2):
-    spec_path = write_spec(tmp_path, "killc", seeds=2)
+    spec_path = write_spec(tmp_path, "killc", seeds=2)  # 4 flights, one at a time: killed after the first
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "gcs", "campaign", "run", str(spec_path), "--dir", str(out),
                              "--workers", "1", "--no-progress"], stdout=subprocess.DEVNULL,
