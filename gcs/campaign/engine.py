@@ -125,7 +125,8 @@ def run_campaign(engine: Engine, flights: list[Flight], store: Store, campaign_d
 
     done = store.done_keys()
     todo = [f for f in flights if f.key not in done]
-    counts = {"total": len(flights), "already_done": len(flights) - len(todo), "flown": 0, "failed": 0}
+    counts: dict[str, Any] = {"total": len(flights), "already_done": len(flights) - len(todo), "flown": 0,
+                              "failed": 0}
     t0 = time.monotonic()
     cols = [TextColumn("campaign"), BarColumn(), TextColumn("{task.completed}/{task.total} done"),
             TextColumn("{task.fields[failed]} failed"), TimeElapsedColumn(), TextColumn("left"),

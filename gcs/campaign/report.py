@@ -169,7 +169,8 @@ def draw_figures(rows: list[dict], out: Path) -> list[str]:
                 pts = [(r["sampled"][p], r["metrics"][m]) for r in ok if r["controller"] == c
                        and p in r["sampled"] and r["metrics"].get(m) is not None]
                 if pts:
-                    ax.scatter(*zip(*pts, strict=True), label=c, s=12)
+                    xs, ys = zip(*pts, strict=True)
+                    ax.scatter(xs, ys, label=c, s=12)
             ax.set_xlabel(p)
             ax.set_ylabel(m)
             ax.legend(fontsize=7)

@@ -224,7 +224,7 @@ def run_tune(engine, spec: TuneSpec, store, campaign_dir: Path, n_trials: int, i
     seeds as Dask tasks, tell the mean J. Returns the best trial and the --set lines for its gains."""
     import optuna
     from distributed import as_completed
-    from optuna.distributions import FloatDistribution
+    from optuna.distributions import BaseDistribution, FloatDistribution
     from optuna.trial import TrialState
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -245,7 +245,8 @@ def run_tune(engine, spec: TuneSpec, store, campaign_dir: Path, n_trials: int, i
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):  # left by a killed tune
         study.enqueue_trial(t.params)
         study.tell(t.number, state=TrialState.FAIL)
-    dists = {f"{ch}.{g}": FloatDistribution(lo, hi, log=lo > 0) for ch, g, lo, hi in spec.space}
+    dists: dict[str, BaseDistribution] = {f"{ch}.{g}": FloatDistribution(lo, hi, log=lo > 0)
+                                          for ch, g, lo, hi in spec.space}
     cfg = load_config(spec.scenario)
     prof = cfg["vehicle"]["profiles"][cfg["vehicle"]["profile"]]
     u_max = {c: float(prof[f"u_max_{c}" if c != "z" else "u_max_z_n"]) for c in CH4}
