@@ -116,11 +116,11 @@ def failed_row(flight: Flight, campaign_dir: str, reason: str) -> dict[str, Any]
             "metrics": flat_metrics(None), "replay": flight.replay()}
 
 
-def run_campaign(engine: Engine, flights: list[Flight], store: Store, campaign_dir: str,
+def run_campaign(engine: Engine | None, flights: list[Flight], store: Store, campaign_dir: str,
                  timeout_s: float | None = None, retries: int = 1, show_progress: bool = True,
                  console=None) -> dict[str, Any]:
     """Fly the flights not yet in the store, committing each row as it arrives; a rich progress bar with done,
-    failed and time left. Returns counts."""
+    failed and time left. Returns counts. ``engine`` may be None when every flight is already in the store."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     done = store.done_keys()
@@ -142,6 +142,8 @@ def run_campaign(engine: Engine, flights: list[Flight], store: Store, campaign_d
             bar.update(task, advance=1, failed=counts["failed"])
 
         if todo:
+            if engine is None:
+                raise EngineError(f"{len(todo)} flights to fly and no engine", status=1)
             engine.map_flights(todo, campaign_dir, timeout_s, retries, on_row)
     counts["wall_s"] = round(time.monotonic() - t0, 3)
     counts["orphans_killed"] = kill_flight_processes(Path(campaign_dir) / "runs")

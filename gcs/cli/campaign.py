@@ -113,9 +113,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     flights = spec.flights("in-process" if args.in_process else "processes")
     console = Console(stderr=True)
     try:
-        with _engine(args) as eng:
-            counts = run_campaign(eng, flights, store, str(d.resolve()), args.flight_timeout, args.retries,
-                                  show_progress=not args.no_progress, console=console)
+        if {f.key for f in flights} <= store.done_keys():  # nothing left to fly: no cluster needed
+            counts = run_campaign(None, flights, store, str(d.resolve()), show_progress=False)
+        else:
+            with _engine(args) as eng:
+                counts = run_campaign(eng, flights, store, str(d.resolve()), args.flight_timeout, args.retries,
+                                      show_progress=not args.no_progress, console=console)
         counts.update(prune_runs(store, args.keep, spec.keep_worst, spec.rank_metric))
     except KeyboardInterrupt:
         print(f"asmc-gcs campaign run: interrupted; finished flights are in {store.path} (run again to resume)",
