@@ -88,7 +88,7 @@ def analyse(rows: list[dict], rank_metric: str, worst_n: int) -> dict[str, Any]:
                             "replay": r["replay"]} for r in worst[:worst_n]]
     by_pair: dict[tuple[str, str], dict[str, dict]] = {}
     for r in ok:
-        key = (r["scenario"], json.dumps([r["seed"], r["draw"], r["sampled"]], sort_keys=True))
+        key = (r["scenario"], r["runner"], json.dumps([r["seed"], r["draw"], r["sampled"]], sort_keys=True))
         by_pair.setdefault(key, {})[r["controller"]] = r
     for a, b in combinations(controllers, 2):
         both = [v for v in by_pair.values() if a in v and b in v]
