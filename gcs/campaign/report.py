@@ -86,7 +86,7 @@ def analyse(rows: list[dict], rank_metric: str, worst_n: int) -> dict[str, Any]:
         rep["worst"][c] = [{"flight_key": r["flight_key"], "outcome": r["outcome"], "reason": r["reason"],
                             rank_metric: r["metrics"].get(col), "run_dir": r["run_dir"] if r["kept"] else None,
                             "replay": r["replay"]} for r in worst[:worst_n]]
-    by_pair: dict[tuple[str, str], dict[str, dict]] = {}
+    by_pair: dict[tuple[str, str, str], dict[str, dict]] = {}
     for r in ok:
         key = (r["scenario"], r["runner"], json.dumps([r["seed"], r["draw"], r["sampled"]], sort_keys=True))
         by_pair.setdefault(key, {})[r["controller"]] = r

@@ -1,7 +1,8 @@
 """`asmc-gcs campaign run|report|export` and `asmc-gcs tune`: many flights on Dask, one SQLite file per
 campaign directory (gcs/campaign/). Exit status: 0 every flight has its row (crashed flights are results, in
 the table), 1 the local cluster could not start, 2 a bad campaign file, option or database (nothing flown),
-3 the scheduler is unreachable, 130 interrupted (finished rows kept: run again to resume)."""
+3 the scheduler is unreachable, 128 + signal when stopped (130 Ctrl-C, 143 SIGTERM; finished rows kept: run
+again to resume)."""
 
 from __future__ import annotations
 
@@ -120,10 +121,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                 counts = run_campaign(eng, flights, store, str(d.resolve()), args.flight_timeout, args.retries,
                                       show_progress=not args.no_progress, console=console)
         counts.update(prune_runs(store, args.keep, spec.keep_worst, spec.rank_metric))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:  # Ctrl-C, SIGTERM, SIGHUP (asmc_link/common/signals.py)
         print(f"asmc-gcs campaign run: interrupted; finished flights are in {store.path} (run again to resume)",
               file=sys.stderr)
-        return 130
+        return 128 + getattr(e, "signum", 2)
     finally:
         store.close()
     counts["dir"] = str(d)
@@ -188,9 +189,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
             res = run_tune(eng, tspec, store, d.resolve(), args.trials, in_process=args.in_process,
                            timeout_s=args.flight_timeout, retries=args.retries,
                            show_progress=not args.no_progress, console=console)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:  # Ctrl-C, SIGTERM, SIGHUP (asmc_link/common/signals.py)
         print(f"asmc-gcs tune: interrupted; the study is in {store.path} (run again to resume)", file=sys.stderr)
-        return 130
+        return 128 + getattr(e, "signum", 2)
     finally:
         store.close()
     print(json.dumps(res, default=float))
