@@ -13,7 +13,7 @@ registered through the ``pytest11`` entry point, so installing asmc-link makes t
 
 Everything runs for real: the processes of ``asmc-gcs sim`` (gcs.session.sim.Fleet: per vehicle ``python -m sitl``
 in real time, ``python -m asmc_link.onboard.controller`` with ``run.autostart=false``, its own ``python -m
-asmc_link.bridge.vehicle_bridge``), UDP ports found by binding port 0 on loopback, a free TCP port for Zenoh where the
+asmc_link.bridge``), UDP ports found by binding port 0 on loopback, a free TCP port for Zenoh where the
 fixture's GroundStation listens and the bridges connect. Teardown stops every child (SIGINT, then SIGKILL after
 the grace period) and closes the session: no process or port is left.
 

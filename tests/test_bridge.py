@@ -145,7 +145,7 @@ def test_config_and_keys():
 
 
 def test_flight_state_names_mirror_the_autopilot():
-    from asmc_link.bridge.vehicle_bridge import FLIGHT_STATES
+    from asmc_link.bridge.names import FLIGHT_STATES
     from asmc_link.common.protocol import FlightState
 
     assert FLIGHT_STATES == {int(s): s.name.lower() for s in FlightState}

@@ -2,6 +2,6 @@
 
 import sys
 
-from asmc_link.bridge.vehicle_bridge import main
+from asmc_link.bridge.process import main
 
 sys.exit(main())
