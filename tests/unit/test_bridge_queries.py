@@ -21,7 +21,7 @@ from asmc_link.bridge.requests import (
 )
 from asmc_link.bridge.state import VehicleState
 from asmc_link.common.config import load_config
-from asmc_link.common.mavio import mavlink
+from asmc_link.common.mavio import mavlink, new_mav
 
 NAN = float("nan")
 
@@ -273,3 +273,51 @@ def test_queries_for_another_vehicle_or_the_root_are_ignored(queries):
         queries.run_job(key.split("/")[2], q, rates_hz={})
         assert q.dropped and q.errors == []
     assert not queries.query_errors
+
+
+# ---- a setpoint's frames, with a link that records what it sends -----------------------------------------------
+
+def old_euler_to_quat(roll: float, pitch: float, yaw: float) -> list[float]:
+    """The bridge's own formula before it used asmc_link.common.geometry (pinned: the frames must not change)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy]
+
+
+class RecordingLink:
+    """What VehicleQueries uses of a VehicleLink, with a vehicle address and the frames kept instead of sent."""
+
+    def __init__(self) -> None:
+        self.addr = ("127.0.0.1", 5000)
+        self.host, self.port = "127.0.0.1", 14540
+        self.target = (1, 1)
+        self.tx_mav = new_mav(255, 190)
+        self.sent: list = []
+
+    def send(self, msg) -> bool:
+        self.sent.append(msg)
+        return True
+
+
+@pytest.mark.parametrize(("args", "yaw_now", "angles"), [
+    ({"roll_rad": 0.1, "pitch_rad": -0.2, "yaw_rad": 3.0}, 0.0, (0.1, -0.2, 3.0)),
+    ({"roll_rad": 0.3}, 1.25, (0.3, 0.0, 1.25)),  # absent yaw: the vehicle's current yaw
+    ({"altitude_m": 0.8, "pitch_rad": 1e-300}, 0.0, (0.0, 1e-300, 0.0)),
+])
+def test_attitude_setpoint_frames_are_bit_identical_to_the_old_formula(args, yaw_now, angles):
+    link = RecordingLink()
+    state = VehicleState("mambo1", {}, 1.0, put=lambda topic, payload: None, put_raw=lambda frame, att: None)
+    state.att = {"yaw_rad": yaw_now}
+    queries = VehicleQueries(load_config(), "mambo1", link, state, t_start=0.0)  # type: ignore[arg-type]
+    reply = queries.setpoint(args)
+    assert reply["ok"] and reply["result_name"] == "SENT" and reply["echoed"] == []
+    att = link.sent[-1]
+    assert att.get_type() == "SET_ATTITUDE_TARGET" and att.type_mask == 0b01000111
+    assert [repr(c) for c in att.q] == [repr(c) for c in old_euler_to_quat(*angles)]
+    old = link.tx_mav.set_attitude_target_encode(att.time_boot_ms, 1, 1, att.type_mask, old_euler_to_quat(*angles),
+                                                 0.0, 0.0, 0.0, 0.0)
+    assert old.pack(link.tx_mav) == att.pack(link.tx_mav)
+    assert reply["sent"] == (["SET_POSITION_TARGET_LOCAL_NED"] if "altitude_m" in args else []) + \
+        ["SET_ATTITUDE_TARGET"]
