@@ -48,8 +48,8 @@ session and the sockets, print a ``stats`` line, exit 0.
 The parts: ``link.py`` (the MAVLink client side: socket, parsing, the vehicle's address, sending, signing),
 ``state.py`` (frames -> state samples, events, mav_raw, latest samples), ``requests.py`` (what a query asks
 for, BadRequest), ``queries.py`` (the MAVLink transactions behind cmd/param queries), ``vehicle.py``
-(VehicleBridge: those parts of one vehicle wired to Zenoh), this module (several vehicles, the service
-loop, workers, the command line).
+(VehicleBridge: those parts of one vehicle wired to Zenoh), ``names.py`` (MAVLink names and ids), this
+module (several vehicles, the service loop, workers, the command line).
 """
 
 from __future__ import annotations
