@@ -380,9 +380,9 @@ class VehicleQueries:
         try:
             if kind == "rates":
                 self.request_stream_rates(rates_hz)
-            elif kind == "cmd":
+            elif kind == "cmd" and query is not None:
                 self.serve_cmd(query)
-            elif kind == "param":
+            elif kind == "param" and query is not None:
                 self.serve_param(query)
         except BadRequest as e:
             self.query_errors[e.kind] += 1

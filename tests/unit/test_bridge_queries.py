@@ -230,7 +230,7 @@ def queries() -> VehicleQueries:
 
 def error_of(queries: VehicleQueries, kind: str, key: str, payload: bytes | None = None) -> dict:
     q = FakeQuery(key, payload)
-    queries.run_job(kind, q, rates_hz={})
+    queries.run_job(kind, q, rates_hz={})  # type: ignore[arg-type]
     assert q.dropped and len(q.errors) == 1, q.errors
     return q.errors[0]
 
