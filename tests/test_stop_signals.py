@@ -135,3 +135,16 @@ def test_param_values_print_at_their_float32_precision():
     widened = struct.unpack("<f", struct.pack("<f", 0.8))[0]
     assert widened != 0.8 and f32_shortest(widened) == 0.8
     assert f32_shortest(2.5) == 2.5 and f32_shortest(float("nan")) != f32_shortest(float("nan"))
+
+
+def test_a_bridge_whose_port_is_taken_says_so_in_one_line():
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        proc = subprocess.run([sys.executable, "-m", "asmc_link.bridge", "--set", f"links.api_port={port}",
+                               "--set", "zenoh.listen=[]", "--set", "zenoh.connect=[]"],
+                              capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert "cannot listen on udp" in proc.stderr

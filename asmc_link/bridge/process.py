@@ -79,6 +79,7 @@ class Bridge:
         self.inbox = bus.Inbox()
         self.jobs: queue.SimpleQueue = queue.SimpleQueue()
         self.vehicles: list[VehicleBridge] = []
+        self.workers: list[threading.Thread] = []  # set before anything can fail: close() reads it
         try:
             for k, i in enumerate(instances):
                 name = names[k] if names else (None if len(instances) == 1 else f"mambo{i + 1}")
