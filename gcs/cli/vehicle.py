@@ -537,6 +537,9 @@ def add_record(sub) -> None:
     p.add_argument("name", nargs="?", metavar="VEHICLE", help="vehicle name (default: the only live vehicle)")
     p.add_argument("--output", "-o", required=True, metavar="DIR", help="directory to write (created)")
     p.add_argument("--duration", type=positive, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--clock", choices=("wall", "vehicle"), default="wall",
+                   help="tlog timestamps: the bridge's wall time (default) or the vehicle's clock (a lockstep "
+                        "vehicle, so the tlog spans its simulated time)")
     add_bus_args(p, timeout=False)
     p.set_defaults(func=cmd_record)
 
@@ -546,7 +549,7 @@ def cmd_record(args):
 
     with ground_station(args) as gs:
         v = pick_vehicle(gs, args, args.name)
-        summary = record(gs, v, args.output, duration=args.duration, quiet=args.json)
+        summary = record(gs, v, args.output, duration=args.duration, quiet=args.json, clock=args.clock)
     emit(args, summary, f"{v}: {summary['frames']} frames in {summary['elapsed_s']:.1f} s -> {summary['tlog']}")
     return 0
 

@@ -77,7 +77,8 @@ def fly_session(cfg: dict, run_dir: Path, show_progress: bool = True, console=No
     ports = cfgmod.instance_ports(cfg)
     host = cfg["links"]["host"]
     duration = cfg["run"]["duration_s"] or cfg["scenario"]["duration_s"]
-    recorder = UdpTlogRecorder(host, ports["gcs_port"], run_dir / "flight.tlog").start()
+    clock = "vehicle" if cfg["run"]["mode"] == "lockstep" else "wall"  # a lockstep tlog spans simulated time
+    recorder = UdpTlogRecorder(host, ports["gcs_port"], run_dir / "flight.tlog", clock=clock).start()
     common = ["--config", str(run_dir / "config.yaml")]
     children: list[Child] = []
     result: dict = {"status": 0, "run_dir": str(run_dir)}

@@ -2,7 +2,8 @@
 
 - ``flight.tlog``: every frame of ``asmc/<v>/mav_raw/out`` in pymavlink's tlog format (the format of
   gcs/recorder.TlogWriter: 8-byte big-endian wall-clock microseconds, then the frame; the prefix is the
-  bridge's reception time, the sample's attachment), readable by ``mavlogdump.py`` and MAVExplorer;
+  bridge's reception time, the sample's attachment, or with ``clock="vehicle"`` the vehicle's own clock),
+  readable by ``mavlogdump.py`` and MAVExplorer;
 - ``<topic>.csv`` per state topic (attitude, altitude, ...): one row per sample, columns from the first sample
   with nested fields flattened (``channels.z.gain``, ``motors_norm.0``), plus ``recv_wall_s``;
 - ``events.jsonl``: every event (status text, command results, state changes), one JSON object a line.
@@ -26,16 +27,20 @@ import time
 from pathlib import Path
 from typing import Any
 
-from gcs.station.recorder import FlushClock
+from gcs.station.recorder import CLOCKS, FlushClock, VehicleClock
 
 FLUSH_S = 0.1
 
 
 class RawTlogWriter:
     """Raw MAVLink frames in, tlog out (same bytes as gcs.station.recorder.TlogWriter writes for parsed messages),
-    flushed on the same clock (100 ms of wall or of vehicle time, whichever first)."""
+    flushed on the same clock (100 ms of wall or of vehicle time, whichever first). ``clock`` "vehicle" stamps
+    the frames with the vehicle's clock (gcs.station.recorder.VehicleClock) instead of the bridge's wall time."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, clock: str = "wall"):
+        if clock not in CLOCKS:
+            raise ValueError(f"clock {clock!r}: expected one of {', '.join(CLOCKS)}")
+        self.vehicle_clock = VehicleClock() if clock == "vehicle" else None
         self.path = Path(path)
         self._f = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         self._lock = threading.Lock()
@@ -44,11 +49,14 @@ class RawTlogWriter:
         self.bytes = 0
 
     def write_frame(self, frame: bytes, wall_us: int | None = None) -> None:
-        t = int(time.time() * 1e6) if wall_us is None else int(wall_us)
-        rec = struct.pack(">Q", t) + bytes(frame)
         with self._lock:
             if self._f.closed:
                 return
+            if self.vehicle_clock is not None:
+                t = self.vehicle_clock.stamp_us(frame)
+            else:
+                t = int(time.time() * 1e6) if wall_us is None else int(wall_us)
+            rec = struct.pack(">Q", t) + bytes(frame)
             self._f.write(rec)
             self.frames += 1
             self.bytes += len(rec)
@@ -116,12 +124,12 @@ class TopicCsv:
 class Recorder:
     """Record one vehicle from the bus into a directory until ``close``."""
 
-    def __init__(self, gs, vehicle: str, out_dir: str | Path):
+    def __init__(self, gs, vehicle: str, out_dir: str | Path, clock: str = "wall"):
         self.gs = gs
         self.vehicle = vehicle
         self.dir = Path(out_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
-        self.tlog = RawTlogWriter(self.dir / "flight.tlog")
+        self.tlog = RawTlogWriter(self.dir / "flight.tlog", clock)
         self._lock = threading.Lock()
         self.csvs: dict[str, TopicCsv] = {}
         self._events = open(self.dir / "events.jsonl", "w")  # noqa: SIM115 - closed in close()
@@ -180,14 +188,16 @@ class Recorder:
                 "elapsed_s": round(time.monotonic() - self.t0, 3)}
 
 
-def record(gs, vehicle: str, out_dir: str | Path, duration: float | None = None, quiet: bool = False) -> dict:
-    """Record until ``duration`` seconds passed, or Ctrl-C / SIGTERM; the summary."""
+def record(gs, vehicle: str, out_dir: str | Path, duration: float | None = None, quiet: bool = False,
+           clock: str = "wall") -> dict:
+    """Record until ``duration`` seconds passed, or Ctrl-C / SIGTERM; the summary. ``clock`` "vehicle" for a
+    vehicle faster than real time (a lockstep `fly --bus`), so the tlog spans its simulated time."""
     stop = threading.Event()
     old = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             old[sig] = signal.signal(sig, lambda signum, frame: stop.set())
-    rec = Recorder(gs, vehicle, out_dir).start()
+    rec = Recorder(gs, vehicle, out_dir, clock).start()
     if not quiet:
         until = f"for {duration:g} s" if duration is not None else "until Ctrl-C"
         print(f"asmc-gcs record: {vehicle} -> {rec.dir} {until}", file=sys.stderr, flush=True)
