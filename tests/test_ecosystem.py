@@ -78,3 +78,63 @@ def test_lockstep_tlog_spans_the_simulated_flight_and_realtime_clock_is_wall(tmp
                             "json", str(Path(result["run_dir"]) / "flight.tlog")], capture_output=True, text=True)
     stamp0 = json.loads(next(ln for ln in first.stdout.splitlines() if ln.startswith("{")))["meta"]["timestamp"]
     assert t0 - 1 < stamp0 < time.time()  # anchored at the session's wall start
+
+
+# ---- 5. small habits of good CLIs ---------------------------------------------------------------------------
+
+def gcs_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gcs", *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_version_and_did_you_mean():
+    from importlib.metadata import version
+
+    out = gcs_cli("--version")
+    assert out.returncode == 0 and out.stdout.strip() == f"asmc-gcs {version('asmc-link')}"
+    out = gcs_cli("flyy", "--scenario", "hover-short")
+    assert out.returncode == 2 and out.stderr.strip() == "asmc-gcs: unknown command 'flyy': did you mean 'fly'?"
+    out = gcs_cli("xyzzy")
+    assert out.returncode == 2 and "unknown command 'xyzzy'" in out.stderr and "--help" in out.stderr
+    assert gcs_cli("fly", "--help").returncode == 0  # a real command is untouched
+
+
+def test_a_taken_zenoh_port_is_one_line_naming_the_port_and_the_flag():
+    import socket
+
+    from gcs.testkit import free_tcp_port
+
+    port = free_tcp_port()
+    holder = socket.socket()
+    holder.bind(("127.0.0.1", port))
+    holder.listen()
+    try:
+        ep = f"tcp/127.0.0.1:{port}"
+        for args, flag in ((("sim", "--zenoh", ep), "--zenoh"),
+                           (("vehicles", "--zenoh", ep, "--zenoh-listen"), "--zenoh"),
+                           (("router", "--listen", ep), "--listen")):
+            out = gcs_cli(*args)
+            lines = out.stderr.strip().splitlines()
+            assert out.returncode == 1 and len(lines) == 1, (args, out.stderr)
+            assert ep in lines[0] and flag in lines[0] and "taken" in lines[0], lines[0]
+            assert len(lines[0]) < 200 and ".rs:" not in lines[0], lines[0]
+    finally:
+        holder.close()
+
+
+def test_speed_warning_only_when_the_machine_does_not_keep_up():
+    from gcs.session.fly import speed_warning
+
+    kept = {"achieved": 9.7, "sim_s": 9.7, "wall_s": 1.0, "sent": 1940, "missed": 3}
+    assert speed_warning(10.0, {"mambo1": kept}) is None
+    slow = {"achieved": 5.5, "sim_s": 18.4, "wall_s": 3.3, "sent": 3676, "missed": 3667}
+    assert "kept up 5.5x" in speed_warning(100.0, {"mambo1": kept, "mambo2": slow})
+
+
+def test_fly_realtime_at_100x_says_the_machine_cannot_keep_up(tmp_path):
+    from gcs.testkit import free_tcp_port
+
+    proc, result = fly(tmp_path, "--realtime", "--speed", "100", "--scenario", "hover-short", "--duration", "4",
+                       "--no-progress", "--zenoh", f"tcp/127.0.0.1:{free_tcp_port()}")
+    warnings = [ln for ln in proc.stderr.splitlines() if "warning: asked for 100x real time" in ln]
+    assert len(warnings) == 1 and "lower --speed" in warnings[0], proc.stderr
+    assert result["speed_warning"] in warnings[0]

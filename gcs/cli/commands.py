@@ -78,6 +78,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
         from gcs.session.fly import fly_fleet, print_summary
 
         result = fly_fleet(cfg, args.vehicles, args.output_dir, endpoint, show_progress=progress, console=console)
+        if result.get("speed_warning"):
+            print(f"asmc-gcs fly: {result['speed_warning']}", file=sys.stderr, flush=True)
         if args.json:
             print(json.dumps(result, default=float))
         elif args.vehicles > 1:

@@ -108,12 +108,15 @@ def zenoh_section(args: argparse.Namespace) -> dict:
 @contextmanager
 def ground_station(args: argparse.Namespace) -> Iterator[Any]:
     """An open GroundStation per the bus flags; client errors leave as VehicleCommandError."""
-    from gcs.station.client import GcsError, GroundStation
+    from gcs.station.client import EndpointInUse, GcsError, GroundStation
 
     zc = zenoh_section(args)
     where = ", ".join(zc.get("connect") or zc.get("listen") or ["(no endpoint)"])
     try:
         gs = GroundStation(zc, connect_timeout_s=2.0).open()
+    except EndpointInUse as e:
+        raise VehicleCommandError(f"{e}: listen elsewhere with --zenoh tcp/127.0.0.1:<port>", EXIT_FAILED,
+                                  kind="endpoint_in_use", endpoint=e.endpoint) from None
     except Exception as e:
         raise VehicleCommandError(f"cannot open the Zenoh session at {where}: {str(e).splitlines()[0]}",
                                   EXIT_FAILED) from None
@@ -575,6 +578,12 @@ def cmd_router(args):
     try:
         return run_router(zenoh_cfg=zcfg)
     except Exception as e:  # zenoh: address in use, bad endpoint
+        from gcs.station.client import endpoint_in_use
+
+        taken = endpoint_in_use(e)
+        if taken:
+            raise VehicleCommandError(f"{taken} is taken (another router, asmc-gcs sim or ground station listens "
+                                      f"there): move the router with --listen tcp/0.0.0.0:<port>") from None
         raise VehicleCommandError(f"cannot run the router on {', '.join(zcfg['listen'])}: "
                                   f"{str(e).splitlines()[0]}") from None
 

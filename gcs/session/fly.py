@@ -320,6 +320,10 @@ def fly_fleet(cfg: dict, n: int, output_dir: str | None, endpoint: str, show_pro
             r.update(status=out["status"], error=out.get("error"))
         write_results(v.cfg, v.slot.dir, r)
         out["vehicles"].append(r)
+    if cfg["run"]["mode"] == "realtime" and vs:
+        warn = speed_warning(speed, {v.name: sim_speed(v.slot.dir / "sitl.log") for v in vs})
+        if warn:
+            out["speed_warning"] = warn
     if out["status"] == 0:
         bad = [r for r in out["vehicles"] if r["status"]]
         if bad:
@@ -330,6 +334,48 @@ def fly_fleet(cfg: dict, n: int, output_dir: str | None, endpoint: str, show_pro
         if "metrics" in out["vehicles"][0]:
             out["metrics"] = out["vehicles"][0]["metrics"]
     return out
+
+
+SLOW_SPEED_RATIO = 0.8  # below this share of the asked speed the run is reported as not kept up
+SLOW_MISSED_SHARE = 0.1  # or with more than this share of steps flown without the controller's answer
+
+
+def sim_speed(sitl_log: Path) -> dict | None:
+    """The simulator's achieved speed from its closing ``stats`` line: ``{achieved, sim_s, wall_s, sent,
+    missed}``, None without one (a killed simulator)."""
+    try:
+        lines = [ln for ln in sitl_log.read_text(errors="replace").splitlines() if ln.startswith("stats ")]
+    except OSError:
+        return None
+    if not lines:
+        return None
+    kv = dict(f.split("=", 1) for f in lines[-1].split()[1:] if "=" in f)
+    try:
+        sim_s, wall_s = float(kv["sim_time_s"]), float(kv["wall_s"])
+        sent, missed = int(kv.get("sent", 0)), int(kv.get("missed", 0))
+    except (KeyError, ValueError):
+        return None
+    return {"achieved": round(sim_s / wall_s, 2) if wall_s > 0 else None, "sim_s": sim_s, "wall_s": wall_s,
+            "sent": sent, "missed": missed}
+
+
+def speed_warning(asked: float, speeds: dict[str, dict | None]) -> str | None:
+    """One line when the machine could not fly as fast as asked (``--realtime --speed X``): the simulator ran
+    slower than X, or the controller missed its deadline on many steps; None when it kept up."""
+    worst = None
+    for name, sp in speeds.items():
+        if not sp or not sp["achieved"] or sp["wall_s"] < 0.5:
+            continue
+        missed = sp["missed"] / sp["sent"] if sp["sent"] else 0.0
+        if sp["achieved"] < SLOW_SPEED_RATIO * asked or missed > SLOW_MISSED_SHARE:
+            if worst is None or sp["achieved"] < worst[1]["achieved"]:
+                worst = (name, sp, missed)
+    if worst is None:
+        return None
+    name, sp, missed = worst
+    return (f"warning: asked for {asked:g}x real time, this machine kept up {sp['achieved']:g}x ({name}'s simulator: "
+            f"{sp['sim_s']:.1f} s simulated in {sp['wall_s']:.1f} s; the controller missed {sp['missed']} of "
+            f"{sp['sent']} steps, {missed:.0%}): the flight is not the one asked for, lower --speed")
 
 
 def _fly_until_landed(gs, fleet, vs, events, status, duration, speed, show_progress, console) -> None:

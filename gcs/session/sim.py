@@ -273,7 +273,7 @@ def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir:
     directory records how the session ended, every child's pid and exit, and each restart."""
     from rich.console import Console
 
-    from gcs.station.client import GroundStation
+    from gcs.station.client import EndpointInUse, GroundStation
 
     console = console or Console(stderr=json_out)
     stop_event = stop_event or threading.Event()
@@ -284,6 +284,9 @@ def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir:
     zc.update(listen=[] if connect else [endpoint], connect=[endpoint] if connect else [])
     try:
         gs = GroundStation(zc).open()
+    except EndpointInUse as e:
+        raise FleetError(f"{e}: move this session with --zenoh tcp/127.0.0.1:<port>, or join it with --connect") \
+            from None
     except Exception as e:  # zenoh's error says why (address in use, bad endpoint)
         raise FleetError(f"cannot {'connect to' if connect else 'listen on'} {endpoint}: {e} "
                          f"(another asmc-gcs sim or GCS there? pass --zenoh tcp/127.0.0.1:<port> or --connect)") \

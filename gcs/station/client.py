@@ -74,6 +74,26 @@ class ConflictingReplies(GcsError):
     """More than one replier answered a request and they disagree: an impostor on an open bus."""
 
 
+class EndpointInUse(GcsError, OSError):
+    """A Zenoh listen endpoint another process holds; ``.endpoint`` names it (the CLI adds the flag that
+    moves it)."""
+
+    def __init__(self, endpoint: str):
+        super().__init__(f"{endpoint} is taken (another asmc-gcs sim, router or ground station listens there)")
+        self.endpoint = endpoint
+
+
+_IN_USE = re.compile(r"bound to (\S+?):? \[.*(?:Address already in use|os error 98)", re.S)
+
+
+def endpoint_in_use(e: BaseException) -> str | None:
+    """The endpoint of a Zenoh "Address already in use" error (a 300-450 character Rust message), else None."""
+    if isinstance(e, EndpointInUse):
+        return e.endpoint
+    m = _IN_USE.search(str(e))
+    return m.group(1) if m else None
+
+
 class CommandDenied(GcsError):
     def __init__(self, message: str, reply: dict):
         super().__init__(message)
@@ -169,7 +189,13 @@ class GroundStation:
     def open(self) -> GroundStation:
         if self.session is not None:
             return self
-        self.session = bus.open_session(self.zenoh_cfg, self.mode)
+        try:
+            self.session = bus.open_session(self.zenoh_cfg, self.mode)
+        except Exception as e:  # zenoh.ZError: one clear line for the common case, a listen port taken
+            taken = endpoint_in_use(e)
+            if taken is None:
+                raise
+            raise EndpointInUse(taken) from None
         self._opened_mono = time.monotonic()
         self._thread = threading.Thread(target=self._dispatch, name="gcs-dispatch", daemon=True)
         self._thread.start()
