@@ -75,7 +75,7 @@ class VehicleClock:
 class FlushClock:
     """When to flush: FLUSH_S of wall time or FLUSH_VEHICLE_MS of vehicle time since the last flush."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.wall = time.monotonic()
         self.vehicle_ms: int | None = None
 
