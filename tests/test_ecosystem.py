@@ -138,3 +138,39 @@ def test_fly_realtime_at_100x_says_the_machine_cannot_keep_up(tmp_path):
     warnings = [ln for ln in proc.stderr.splitlines() if "warning: asked for 100x real time" in ln]
     assert len(warnings) == 1 and "lower --speed" in warnings[0], proc.stderr
     assert result["speed_warning"] in warnings[0]
+
+
+# ---- 2. sim keeps logs by default ---------------------------------------------------------------------------
+
+def test_sim_leaves_a_readable_tlog_and_the_onboard_log_per_vehicle(tmp_path):
+    """`asmc-gcs sim --vehicles 2`, stopped by SIGINT once both tlogs hold frames: each vehicle's directory has
+    flight.tlog (mavlogdump reads its HEARTBEATs), onboard.bin and sim.bin."""
+    import signal
+
+    from test_cli import consecutive_udp_ports
+
+    from asmc_link.common.binlog import binlog_info
+    from gcs.testkit import free_tcp_port, free_udp_port, wait_until
+
+    logs = tmp_path / "sim"
+    cmd = [sys.executable, "-m", "gcs", "sim", "--vehicles", "2", "--json", "--log-dir", str(logs), "--zenoh",
+           f"tcp/127.0.0.1:{free_tcp_port()}", "--set", f"links.hil_port={consecutive_udp_ports(2)}",
+           "--set", f"links.api_port={consecutive_udp_ports(2)}", "--set", f"links.gcs_port={free_udp_port()}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ready = json.loads(proc.stdout.readline() or "{}")
+        assert ready.get("ok"), proc.stderr.read() if proc.poll() is not None else ready
+        dirs = [Path(v["logs"]) for v in ready["vehicles"]]
+        wait_until(lambda: all((d / "flight.tlog").stat().st_size > 2000 for d in dirs), 20, "tlog frames")
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    for d in dirs:
+        status, span, types = tlog_span(d / "flight.tlog")
+        assert status == 0 and "HEARTBEAT" in types and "ATTITUDE" in types, (d, types)
+        for name in ("onboard.bin", "sim.bin"):
+            assert binlog_info(d / name)["rows"] > 0, (d, name)

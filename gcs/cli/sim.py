@@ -22,10 +22,14 @@ def add_sim(sub) -> None:
                    help=f"Zenoh endpoint the GCS session listens on (default {DEFAULT_ENDPOINT})")
     p.add_argument("--connect", action="store_true",
                    help="connect to ENDPOINT (a router or a listening GCS) instead of listening there")
-    p.add_argument("--log-dir", help="where each vehicle's config and process logs go (default runs/<time>-sim)")
+    p.add_argument("--log-dir",
+                   help="where each vehicle's config, process logs and flight logs go (default runs/<time>-sim)")
     p.add_argument("--config", help="YAML layered over defaults and scenario")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     p.add_argument("--json", action="store_true", help="print the endpoints as one JSON line")
+    p.add_argument("--no-logs", dest="logs", action="store_false",
+                   help="keep no flight logs (default: flight.tlog, onboard.bin and sim.bin per vehicle in the log "
+                        "directory, as PX4's SITL keeps its logs)")
     p.add_argument("--respawn", action="store_true",
                    help="start a controller or bridge that died again (default: a dead child ends the session, "
                         "exit 1)")
@@ -42,6 +46,6 @@ def cmd_sim(args) -> int:
     endpoint = args.zenoh or DEFAULT_ENDPOINT
     try:
         return run_sim(cfg, args.vehicles, endpoint, connect=args.connect, workdir=args.log_dir, json_out=args.json,
-                       respawn=args.respawn, seeds=args.seeds)
+                       respawn=args.respawn, seeds=args.seeds, logs=args.logs)
     except FleetError as e:
         raise CommandError(str(e)) from None

@@ -262,7 +262,7 @@ def print_endpoints(slots: list[Slot], endpoint: str, hosting: bool, out=None) -
 
 def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir: Path | None = None,
             json_out: bool = False, console=None, stop_event: threading.Event | None = None,
-            respawn: bool = False, seeds: list[int] | None = None) -> int:
+            respawn: bool = False, seeds: list[int] | None = None, logs: bool = True) -> int:
     """Start n vehicles and serve until SIGINT/SIGTERM (or ``stop_event``); the exit status.
 
     A child that dies is reported by name, vehicle and signal ("bridge of mambo1 killed by SIGKILL"). By
@@ -270,7 +270,10 @@ def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir:
     and the status is 1. With ``respawn`` (``--respawn``) sim is a supervisor for the controllers and bridges:
     a dead one is started again with its command line (the ground station sees the vehicle lost, then back),
     at most MAX_RESPAWNS times each; a dead simulator still ends the session. ``outcome.json`` in the log
-    directory records how the session ended, every child's pid and exit, and each restart."""
+    directory records how the session ended, every child's pid and exit, and each restart.
+
+    ``logs`` (the default, as PX4's SITL keeps its ulogs): each vehicle's directory gets ``flight.tlog`` (its
+    raw frames from the bus, wall time) and the controller's ``onboard.bin`` and the simulator's ``sim.bin``."""
     from rich.console import Console
 
     from gcs.station.client import EndpointInUse, GroundStation
@@ -296,7 +299,8 @@ def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir:
         gs.close()
         raise FleetError(f"nothing answers on Zenoh at {endpoint} (start `asmc-gcs router` there, or drop --connect)")
     cfgs = vehicle_configs(cfg, n, endpoint, seeds=seeds)
-    fleet = Fleet(cfgs, [workdir / cfgmod.instance_ports(c)["name"] for c in cfgs])
+    fleet = Fleet(cfgs, [workdir / cfgmod.instance_ports(c)["name"] for c in cfgs], logs=logs)
+    tlogs: list = []
     old = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -306,6 +310,8 @@ def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir:
     restarts: list[dict] = []
     try:
         fleet.start()
+        if logs:
+            tlogs = start_tlogs(gs, fleet)
         fleet.wait_ready(gs, stop_event=stop_event)
         if json_out:
             pids = fleet.pids()
@@ -340,6 +346,7 @@ def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir:
             status = 1
     finally:
         fleet.stop()
+        close_tlogs(tlogs)
         gs.close()
         for sig, h in old.items():
             signal.signal(sig, h)
@@ -347,6 +354,25 @@ def run_sim(cfg: dict, n: int, endpoint: str, *, connect: bool = False, workdir:
     if status == 0:
         console.print(f"asmc-gcs sim: stopped {len(fleet.slots)} vehicle(s); logs in {workdir}")
     return status
+
+
+def start_tlogs(gs, fleet: Fleet) -> list:
+    """Each vehicle's ``flight.tlog`` from its raw frames on the bus (as ``fly --vehicles N`` records):
+    ``[(subscription, RawTlogWriter)]``, subscribed before the vehicles come up so the log starts at boot."""
+    from gcs.station.record import RawTlogWriter
+
+    out = []
+    for slot in fleet.slots:
+        slot.dir.mkdir(parents=True, exist_ok=True)
+        writer = RawTlogWriter(slot.dir / "flight.tlog")
+        out.append((gs.raw_frames(slot.name, writer.on_raw), writer))
+    return out
+
+
+def close_tlogs(tlogs: list) -> None:
+    for sub, writer in tlogs:
+        sub.close()
+        writer.close()
 
 
 def _write_outcome(workdir: Path, status: int, error: str | None, fleet: Fleet, restarts: list[dict]) -> None:
