@@ -174,3 +174,96 @@ def test_sim_leaves_a_readable_tlog_and_the_onboard_log_per_vehicle(tmp_path):
         assert status == 0 and "HEARTBEAT" in types and "ATTITUDE" in types, (d, types)
         for name in ("onboard.bin", "sim.bin"):
             assert binlog_info(d / name)["rows"] > 0, (d, name)
+
+
+# ---- 4. MCAP and Foxglove -----------------------------------------------------------------------------------
+
+def test_export_mcap_reads_back_with_foxglove_schemas_and_every_row(tmp_path):
+    from mcap.reader import make_reader
+
+    from asmc_link.common.binlog import read_binlog
+
+    proc, result = fly(tmp_path, "--scenario", "hover-short", "--duration", "4", "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    run = Path(result["run_dir"])
+    out = gcs_cli("export", str(run), "--mcap", "--json", timeout=120)
+    assert out.returncode == 0, out.stderr
+    exported = json.loads(out.stdout.strip().splitlines()[-1])
+    rows_sim = len(read_binlog(run / "sim.bin")["t_s"])
+    rows_ob = len(read_binlog(run / "onboard.bin")["t_s"])
+    with open(exported["path"], "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        got = {c.topic: (summary.schemas[c.schema_id].name, c.message_encoding,
+                         summary.statistics.channel_message_counts[cid]) for cid, c in summary.channels.items()}
+        f.seek(0)
+        last: dict[str, dict] = {}
+        times: list[int] = []
+        for _schema, channel, message in make_reader(f).iter_messages(topics=["/truth", "/gains"]):
+            last[channel.topic] = json.loads(message.data)
+            times.append(message.log_time)
+    assert got["/tf"] == ("foxglove.FrameTransform", "protobuf", rows_sim + 1)
+    assert got["/truth/pose"] == ("foxglove.PoseInFrame", "protobuf", rows_sim)
+    assert got["/truth"] == ("asmc.Truth", "json", rows_sim)
+    for topic, name in (("/reference", "asmc.Reference"), ("/estimate", "asmc.Estimate"),
+                        ("/commands", "asmc.Commands"), ("/gains", "asmc.Gains")):
+        assert got[topic] == (name, "json", rows_ob), topic
+    assert got["/events"][:2] == ("foxglove.Log", "protobuf") and got["/events"][2] >= 1
+    assert got["/state"][2] >= 1  # a lockstep flight is in its mission from boot: changes only
+    assert abs(last["/truth"]["z_m"] - 0.5) < 0.2 and "gain_z" in last["/gains"]
+    assert 3.5 < (max(times) - min(times)) / 1e9 < 4.6  # the vehicle's clock: the 4 s flown
+    assert exported["messages"]["/truth"] == rows_sim
+
+
+def test_live_foxglove_server_streams_the_vehicles_state_to_a_websocket_client(tmp_path):
+    """`asmc-gcs foxglove` on a fleet's bus; a client of the Foxglove WebSocket protocol (the `websockets`
+    package) gets serverInfo and the advertised channels, subscribes to mambo1's attitude and receives it."""
+    import signal
+    import struct
+
+    from websockets.sync.client import connect
+
+    from gcs.testkit import free_tcp_port, start_fleet
+
+    port = free_tcp_port()
+    with start_fleet(1, workdir=tmp_path / "fleet") as fleet:
+        server = subprocess.Popen([sys.executable, "-m", "gcs", "foxglove", "--port", str(port), "--json",
+                                   "--zenoh", fleet.endpoint], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                  text=True)
+        try:
+            ready = json.loads(server.stdout.readline() or "{}")
+            assert ready.get("event") == "serving" and ready["port"] == port, server.stderr.read()
+            # foxglove-sdk 0.30 serves foxglove.sdk.v1, the successor of foxglove.websocket.v1 with the same
+            # serverInfo / advertise / subscribe / messageData exchange; a client offering both gets it
+            with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.websocket.v1", "foxglove.sdk.v1"],
+                         open_timeout=10) as ws:
+                assert ws.subprotocol in ("foxglove.websocket.v1", "foxglove.sdk.v1")
+                info = json.loads(ws.recv(timeout=10))
+                assert info["op"] == "serverInfo", info
+                channels: dict[str, int] = {}
+                end = time.monotonic() + 15
+                while "/mambo1/attitude" not in channels and time.monotonic() < end:
+                    msg = ws.recv(timeout=10)
+                    if isinstance(msg, str) and json.loads(msg)["op"] == "advertise":
+                        channels.update({c["topic"]: c["id"] for c in json.loads(msg)["channels"]})
+                assert "/mambo1/attitude" in channels and "/tf" in channels, channels
+                ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                    {"id": 7, "channelId": channels["/mambo1/attitude"]}]}))
+                samples = []
+                while len(samples) < 10 and time.monotonic() < end + 10:
+                    msg = ws.recv(timeout=10)
+                    if isinstance(msg, bytes) and msg[0] == 0x01:  # messageData
+                        sub_id, _log_time = struct.unpack_from("<IQ", msg, 1)
+                        assert sub_id == 7
+                        samples.append(json.loads(msg[13:]))
+            assert len(samples) == 10 and all("roll_rad" in s and "time_boot_ms" in s for s in samples), samples
+            server.send_signal(signal.SIGINT)
+            out, err = server.communicate(timeout=20)
+            assert server.returncode == 0, err
+            stats = json.loads(out.strip().splitlines()[-1])
+            assert stats["messages"] > 50 and "/mambo1/status" in stats["topics"], stats
+        finally:
+            if server.poll() is None:
+                server.kill()
+                server.wait()
