@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from gcs.cli.common import positive
 from gcs.cli.export import require_foxglove
 from gcs.cli.vehicle import EPILOG, EXIT_USAGE, VehicleCommandError, add_bus_args, emit, ground_station
 
@@ -17,7 +18,7 @@ def add_foxglove(sub) -> None:
                                    "ws://HOST:PORT. Ctrl-C stops it.", epilog=EPILOG)
     p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8765, help="WebSocket port (default 8765, Foxglove's; 0: any free)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--duration", type=positive, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     add_bus_args(p, vehicle=False, timeout=False)
     p.set_defaults(func=cmd_foxglove)
 
