@@ -4,11 +4,13 @@ export and the live Foxglove server. Each test goes through the real processes w
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import pytest
 from conftest import fly
 
 from asmc_link.common.mavio import mavlink, new_mav, pack
@@ -267,3 +269,39 @@ def test_live_foxglove_server_streams_the_vehicles_state_to_a_websocket_client(t
             if server.poll() is None:
                 server.kill()
                 server.wait()
+
+
+def test_watch_shows_the_setpoint_and_each_vehicles_liveliness(tmp_path):
+    """`watch` shows the setpoint from the vehicle's own echo (POSITION_TARGET_LOCAL_NED / ATTITUDE_TARGET on the
+    raw frames) and marks a vehicle whose bridge is gone LOST, from the liveliness tokens."""
+    from gcs.testkit import start_fleet
+
+    with start_fleet(1, workdir=tmp_path / "fleet") as fleet:
+        v = fleet[0]
+        v.command("arm")
+        v.command("takeoff", altitude_m=0.5)
+        v.wait_for("status", lambda s: s["flight_state"] == "flying", timeout=20)
+        proc = subprocess.Popen([sys.executable, "-m", "gcs", "watch", "--all", "--json", "--duration", "30",
+                                 "--rate", "5", "--zenoh", fleet.endpoint], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            seen: list = []
+            phase = "start"
+            assert proc.stdout is not None
+            for line in proc.stdout:
+                view = json.loads(line)["vehicles"].get("mambo1", {})
+                seen.append((view.get("alive"), view.get("altitude_setpoint_m"), view.get("attitude_setpoint")))
+                if phase == "start" and view.get("alive") is True:
+                    v.command("setpoint", altitude_m=0.7, roll_rad=0.05)
+                    phase = "setpoint"
+                elif phase == "setpoint" and view.get("altitude_setpoint_m") == pytest.approx(0.7, abs=1e-3):
+                    assert view["attitude_setpoint"]["roll_deg"] == pytest.approx(math.degrees(0.05), abs=0.01)
+                    fleet.launcher.child("mambo1", "bridge").proc.kill()
+                    phase = "killed"
+                elif phase == "killed" and view.get("alive") is False:
+                    phase = "lost"
+                    break
+            assert phase == "lost", seen[-5:]
+        finally:
+            proc.kill()
+            proc.wait()

@@ -6,6 +6,15 @@ carries one), the four motors, the adaptive gain Pi and sliding variable s per c
 and per topic the sample rate seen here and the age of the latest sample, plus the vehicle's MAVLink frame rate
 and the last events.
 
+The setpoint is what the vehicle flies to, from its own echo: POSITION_TARGET_LOCAL_NED (altitude, yaw) and
+ATTITUDE_TARGET (roll, pitch, yaw) among the raw frames on ``asmc/<v>/mav_raw/out``, which the vehicle sends on
+every accepted setpoint (from any ground station) and streams when asked (``asmc-gcs command set_message_interval
+message=POSITION_TARGET_LOCAL_NED rate_hz=2``). watch itself sends nothing: a REQUEST_MESSAGE of its own was
+seen to leave a sequence gap on the bridge's link (link health "lossy"). Whether each vehicle is
+there at all comes from its bridge's liveliness token, checked every LIVENESS_S: a vehicle whose bridge is gone
+shows ``LOST`` (``alive`` false) instead of its last, frozen samples; with ``--all`` a vehicle appears as soon as
+its token does.
+
 Samples only overwrite the latest value per (vehicle, topic): the display refreshes at a steady rate (10 Hz
 by default) from whatever is newest and never queues behind a burst. ``--once`` prints one snapshot (after one
 rate window, 1 s, once every vehicle has its status and attitude; at most 2 s), ``--duration S`` stops after S
@@ -27,6 +36,8 @@ CHANNELS = ("z", "phi", "theta", "psi")
 RATE_WINDOW_S = 1.0
 ONCE_WAIT_S = 2.0
 SETPOINT_KEYS = ("setpoint", "target", "reference")
+LIVENESS_S = 1.0
+_POSITION_TARGET_ID, _ATTITUDE_TARGET_ID = 85, 83  # POSITION_TARGET_LOCAL_NED, ATTITUDE_TARGET
 
 
 def _deg(x: float | None) -> float | None:
@@ -43,7 +54,43 @@ class Board:
         self.times: dict[tuple[str, str], collections.deque] = collections.defaultdict(
             lambda: collections.deque(maxlen=512))
         self.events: dict[str, collections.deque] = collections.defaultdict(lambda: collections.deque(maxlen=4))
+        self.alive: set[str] | None = None  # from the liveliness tokens; None until first checked
+        self.targets: dict[str, dict] = collections.defaultdict(dict)  # the vehicle's echoed setpoint
+        self._parsers: dict[str, Any] = {}
         self.lock = threading.Lock()
+
+    def on_alive(self, names: list[str]) -> None:
+        """The vehicles whose bridge token is up; with --all a new one joins the board at once."""
+        with self.lock:
+            self.alive = set(names)
+            if not self.fixed:
+                self.names.extend(n for n in names if n not in self.names)
+
+    def on_raw(self, raw) -> None:
+        """POSITION_TARGET_LOCAL_NED / ATTITUDE_TARGET among a vehicle's raw frames: its setpoint."""
+        f = raw.frame
+        if len(f) < 10 or f[0] != 0xFD or f[8] or f[9] or f[7] not in (_POSITION_TARGET_ID, _ATTITUDE_TARGET_ID):
+            return
+        from asmc_link.common.geometry import euler_from_any_quat
+        from asmc_link.common.mavio import new_mav
+
+        mav = self._parsers.get(raw.vehicle)
+        if mav is None:
+            mav = self._parsers[raw.vehicle] = new_mav(255, 190)
+        try:
+            m = mav.parse_char(f)
+        except Exception:  # noqa: BLE001 - a bad frame is the bridge's to count, not ours to die of
+            return
+        if m is None:
+            return
+        with self.lock:
+            t = self.targets[raw.vehicle]
+            if m.get_type() == "POSITION_TARGET_LOCAL_NED":
+                t.update(altitude_m=-float(m.z), yaw_rad=float(m.yaw))
+            elif m.get_type() == "ATTITUDE_TARGET":
+                e = euler_from_any_quat(list(m.q))
+                if e is not None:
+                    t.update(roll_rad=e[0], pitch_rad=e[1], yaw_rad=e[2])
 
     def on_update(self, u) -> None:
         if not isinstance(u.data, dict):
@@ -85,8 +132,14 @@ class Board:
                     dq.popleft()
                 rates.setdefault(v, {})[t] = round(sum(1 for x in dq if x >= now - RATE_WINDOW_S) / RATE_WINDOW_S, 1)
             events = {n: list(self.events[n]) for n in names}
-        return {"wall_s": round(now, 3),
-                "vehicles": {n: vehicle_view(n, latest[n], rates.get(n, {}), events[n], now) for n in names}}
+            targets = {n: dict(self.targets[n]) for n in names}
+            alive = None if self.alive is None else set(self.alive)
+        views = {}
+        for n in names:
+            view = vehicle_view(n, latest[n], rates.get(n, {}), events[n], now, targets[n])
+            view["alive"] = None if alive is None else n in alive
+            views[n] = view
+        return {"wall_s": round(now, 3), "vehicles": views}
 
 
 def _find_setpoint(latest: dict) -> dict | None:
@@ -101,12 +154,13 @@ def _find_setpoint(latest: dict) -> dict | None:
     return None
 
 
-def vehicle_view(name: str, latest: dict[str, tuple[dict, float]], rates: dict, events: list, now: float) -> dict:
+def vehicle_view(name: str, latest: dict[str, tuple[dict, float]], rates: dict, events: list, now: float,
+                 target: dict | None = None) -> dict:
     def get(topic: str) -> dict:
         return latest.get(topic, ({}, 0.0))[0] or {}
 
     st, att, alt, mot, ctl = get("status"), get("attitude"), get("altitude"), get("motors"), get("control")
-    sp = _find_setpoint(latest) or {}
+    sp = _find_setpoint(latest) or target or {}
     from gcs.station.client import link_health
 
     topics = {}
@@ -167,7 +221,9 @@ def render(snap: dict):
     for v in snap["vehicles"].values():
         state = v["flight_state"] or "?"
         armed = "ARMED" if v["armed"] else "disarmed"
-        head = Text.assemble((f"{v['name']}", "bold"), f"  sysid {v['sysid']}  ", (state, "bold cyan"),
+        lost = v.get("alive") is False
+        head = Text.assemble((f"{v['name']}", "bold"), ("  LOST (bridge gone: last samples)", "bold red") if lost
+                             else "", f"  sysid {v['sysid']}  ", (state, "bold cyan"),
                              f"  {armed}  {v['system_status'] or ''}  hb {_f(v['heartbeat_age_s'], '{:.2f}')} s  "
                              f"link {v['link_health']}  {_f(v['frame_rate_hz'], '{:.0f}')} frames/s")
         t = Table(box=None, show_header=True, pad_edge=False)
@@ -214,7 +270,10 @@ def watch(gs, names: list[str], *, once: bool = False, duration: float | None = 
     for n in ([target] if target else names):
         subs.append(gs.subscribe(n, "*", board.on_update, latest=True))
         subs.append(gs.events(n, board.on_event))
+        subs.append(gs.raw_frames(n, board.on_raw))
     stop = threading.Event()
+    board.on_alive(names)
+    threading.Thread(target=_follow_liveliness, args=(gs, board, stop), name="watch-alive", daemon=True).start()
     old = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -243,10 +302,21 @@ def watch(gs, names: list[str], *, once: bool = False, duration: float | None = 
                 _loop(board, stop, period, end, lambda s: live.update(render(s), refresh=True))
         return 0
     finally:
+        stop.set()
         for s in subs:
             s.close()
         for sig, h in old.items():
             signal.signal(sig, h)
+
+
+def _follow_liveliness(gs, board: Board, stop: threading.Event) -> None:
+    """Every LIVENESS_S: which vehicles' bridge tokens are up (a query from this thread, never a Zenoh one)."""
+    while not stop.wait(LIVENESS_S):
+        try:
+            board.on_alive(gs.live_vehicles(timeout=0.3))
+        except Exception:  # noqa: BLE001 - the session is closing
+            return
+
 
 
 def _loop(board: Board, stop: threading.Event, period: float, end: float | None, show) -> None:
