@@ -176,6 +176,8 @@ def test_sim_leaves_a_readable_tlog_and_the_onboard_log_per_vehicle(tmp_path):
         assert status == 0 and "HEARTBEAT" in types and "ATTITUDE" in types, (d, types)
         for name in ("onboard.bin", "sim.bin"):
             assert binlog_info(d / name)["rows"] > 0, (d, name)
+        exported = gcs_cli("export", str(d), "--mcap", "--json")  # a sim vehicle's directory is a run too
+        assert exported.returncode == 0 and json.loads(exported.stdout)["messages"]["/truth"] > 0, exported.stderr
 
 
 # ---- 4. MCAP and Foxglove -----------------------------------------------------------------------------------
