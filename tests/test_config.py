@@ -152,7 +152,8 @@ def test_out_of_range_message_format(tmp_path):
     f = write(tmp_path, "runs.yaml", "controller: {asmc: {channels: {phi: {alpha: 0.3}}}}\n")
     e = err(config_file=f)
     assert str(e) == (f"config error: {f}: controller.asmc.channels.phi.alpha = 0.3: "
-                      "expected a number > 0.5 (eq. 17 needs alpha > 1/2)")
+                      "expected a number in (0.5, 200] 1/s (eq. 17 needs alpha > 1/2; above 1/dt = 200 1/s the "
+                      "Euler step of eq. 18 overshoots)")
 
 
 @pytest.mark.parametrize("item, path, words", [
@@ -173,8 +174,9 @@ def test_out_of_range_message_format(tmp_path):
     ("controller.saturation=soft", "controller.saturation", "tanh, hard"),
     ("controller.asmc.switching=sat", "controller.asmc.switching", "sign, tanh"),
     ("controller.asmc.channels.z.pi0=0.001", "controller.asmc.channels.z.pi0", "pi_min = 0.01"),
-    ("controller.asmc.channels.psi.kappa=0", "controller.asmc.channels.psi.kappa", "> 0"),
-    ("controller.smc.channels.theta.boundary_layer=0", "controller.smc.channels.theta.boundary_layer", "> 0"),
+    ("controller.asmc.channels.psi.kappa=0", "controller.asmc.channels.psi.kappa", "in (0, 10] s"),
+    ("controller.smc.channels.theta.boundary_layer=0", "controller.smc.channels.theta.boundary_layer",
+     "in (0, 10] rad/s"),
     ("links.hil_port=0", "links.hil_port", "1..65535"),
     ("links.gcs_port=70000", "links.gcs_port", "1..65535"),
     ("vehicle.profile=tiny", "vehicle.profile", "paper"),
@@ -346,7 +348,7 @@ def test_exit_on_config_error(capsys):
     assert ei.value.code == 2
     out = capsys.readouterr()
     assert out.err.strip() == ("config error: --set: run.speed = -1.0: "
-                               "expected a number > 0 (real-time speed factor)")
+                               "expected a number > 0 (real-time speed factor; 0 would stop the clock)")
     assert "Traceback" not in out.err
 
 

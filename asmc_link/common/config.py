@@ -10,7 +10,8 @@ and scalars replace. The defaults are the schema:
 - a value must have the default's type: an int is accepted (and stored as a float) where a float is expected,
   a bool is never a number; lists are checked element-wise by the type of the default's first element, and a
   numeric list keeps the default's length (``sensors.mag.field_ned_gauss`` is 3 numbers);
-- after merging, every value is checked against the range table ``RANGES`` (pattern, predicate, expectation).
+- after merging, every value is checked against its rule in the one rule table ``asmc_link.common.rules``
+  (type, bounds, units, description, the reason for the range; the parameter protocol uses the same table).
 
 Free-form places:
 - ``vehicle.profiles.<name>``: a new profile must have exactly the keys of the ``paper`` profile;
@@ -38,14 +39,14 @@ import functools
 import math
 import re
 import sys
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import yaml  # type: ignore[import-untyped]
 
+from asmc_link.common import rules as _rules
 from asmc_link.common.vehicle import VehicleParams
 
 __all__ = [
@@ -71,8 +72,8 @@ DEFAULT_SCENARIO = "paper-study"  # what `asmc-gcs fly` flies with no scenario a
 DEFAULTS_SOURCE = "defaults.yaml"
 SET_SOURCE = "--set"
 
-# controller.type: extend with register_controller_type() when a new controller is added.
-CONTROLLER_TYPES: set[str] = {"asmc", "smc", "pid", "fts"}
+# controller.type: the names live in rules.CONTROLLER_TYPES (one set); register_controller_type() extends it.
+CONTROLLER_TYPES: set[str] = _rules.CONTROLLER_TYPES
 
 
 def register_controller_type(name: str) -> None:
@@ -588,232 +589,22 @@ def _source_of(prov: dict[tuple[Any, ...], str], path: tuple[Any, ...]) -> str:
 
 
 # ----------------------------------------------------------------------------------------------------------
-# Ranges: (path pattern with * wildcards, predicate(value, ctx), expectation text or callable(ctx) -> text)
+# Ranges: the one rule table (asmc_link/common/rules.py), shared with the parameter protocol and the bridge
 
-
-@dataclass(frozen=True)
-class _Ctx:
-    cfg: dict[str, Any]
-    path: tuple[str, ...]
-
-    def sib(self, key: str) -> Any:
-        node: Any = self.cfg
-        for k in self.path[:-1]:
-            node = node[k]
-        return node[key]
-
-    def get(self, dotted: str) -> Any:
-        node: Any = self.cfg
-        for k in dotted.split("."):
-            node = node[k]
-        return node
-
-
-@dataclass(frozen=True)
-class Rule:
-    pattern: str
-    ok: Callable[[Any, _Ctx], bool]
-    expected: str | Callable[[_Ctx], str]
-
-
-def _divides(rate: float, control: float) -> bool:
-    if rate <= 0 or control <= 0:
-        return False
-    r = control / rate
-    return round(r) >= 1 and abs(r - round(r)) <= 1e-9 * r
-
-
-def _rate_rule(pattern: str) -> Rule:
-    return Rule(
-        pattern,
-        lambda v, c: v > 0 and _divides(v, c.get("run.control_rate_hz")),
-        lambda c: f"expected a rate > 0 that divides run.control_rate_hz = {c.get('run.control_rate_hz')!r} "
-                  "(an integer number of control steps per sample)",
-    )
-
-
-def _port_ok(v: Any, c: _Ctx, add_instance: bool) -> bool:
-    top = v + (c.get("links.instance") if add_instance else 0)
-    return 1 <= v <= 65535 and top <= 65535
-
-
-_POS = "expected a number > 0"
-_TILT = "expected an angle in (-pi/2, pi/2)"
-_PORT_I = "expected a port 1..65535 (links.instance added)"
-_NONNEG = "expected a number >= 0"
-
-FAILSAFE_ACTIONS = ("none", "land")  # FS_GCS_ACTION value = index
-SENSOR_FAILSAFE_ACTIONS = ("land", "cut")  # FS_SNS_ACTION value = index
-
-RANGES: list[Rule] = [
-    # autopilot limits and failsafe (asmc_link/params.py serves them as parameters)
-    Rule("controller.limits.min_altitude_m", lambda v, c: v >= 0, "expected a number >= 0"),
-    Rule("controller.limits.max_altitude_m", lambda v, c: v > c.sib("min_altitude_m"),
-          "expected a number > controller.limits.min_altitude_m"),
-    Rule("controller.limits.max_tilt_rad", lambda v, c: 0 < v < math.pi / 2, "expected an angle in (0, pi/2)"),
-    Rule("controller.limits.takeoff_altitude_m",
-          lambda v, c: c.sib("min_altitude_m") <= v <= c.sib("max_altitude_m"),
-          "expected an altitude inside [min_altitude_m, max_altitude_m]"),
-    Rule("controller.limits.climb_rate_m_s", lambda v, c: 0 < v <= 5, "expected a rate in (0, 5] m/s"),
-    Rule("controller.limits.descent_rate_m_s", lambda v, c: 0 < v <= 5, "expected a rate in (0, 5] m/s"),
-    Rule("controller.failsafe.gcs_timeout_s", lambda v, c: v > 0, "expected a number > 0"),
-    Rule("controller.failsafe.action", lambda v, c: v in FAILSAFE_ACTIONS,
-          f"expected one of {', '.join(FAILSAFE_ACTIONS)}"),
-    Rule("controller.failsafe.sensor_timeout_s", lambda v, c: 0 < v <= 10,
-          "expected a time in (0, 10] s"),
-    Rule("controller.failsafe.sensor_action", lambda v, c: v in SENSOR_FAILSAFE_ACTIONS,
-          f"expected one of {', '.join(SENSOR_FAILSAFE_ACTIONS)}"),
-    Rule("controller.failsafe.fence_margin_m", lambda v, c: 0 <= v <= 10, "expected a distance in [0, 10] m"),
-    Rule("controller.failsafe.fence_action", lambda v, c: v in FAILSAFE_ACTIONS,
-          f"expected one of {', '.join(FAILSAFE_ACTIONS)}"),
-    Rule("links.home.latitude_deg", lambda v, c: -90 <= v <= 90, "expected a latitude in [-90, 90]"),
-    Rule("links.home.longitude_deg", lambda v, c: -180 <= v <= 180, "expected a longitude in [-180, 180]"),
-
-    # vehicle profiles
-    Rule("vehicle.profiles.*.mass_kg", lambda v, c: v > 0, _POS),
-    Rule("vehicle.profiles.*.ixx_kg_m2", lambda v, c: v > 0, _POS),
-    Rule("vehicle.profiles.*.iyy_kg_m2", lambda v, c: v > 0, _POS),
-    Rule("vehicle.profiles.*.izz_kg_m2", lambda v, c: v > 0, _POS),
-    Rule("vehicle.profiles.*.jr_kg_m2", lambda v, c: v >= 0, _NONNEG + " (0: no gyroscopic term)"),
-    Rule("vehicle.profiles.*.arm_m", lambda v, c: v > 0, _POS),
-    Rule("vehicle.profiles.*.yaw_arm_m", lambda v, c: v > 0, _POS),
-    Rule("vehicle.profiles.*.kt_n_s2", lambda v, c: v > 0, _POS),
-    Rule("vehicle.profiles.*.kd_n_m_s2", lambda v, c: v > 0, _POS),
-    Rule("vehicle.profiles.*.kfa_*", lambda v, c: v >= 0, _NONNEG + " (0: no friction)"),
-    Rule("vehicle.profiles.*.drag_lin_*", lambda v, c: v >= 0, _NONNEG + " (0: no drag)"),
-    Rule("vehicle.profiles.*.w_min_rad_s", lambda v, c: v >= 0, _NONNEG),
-    Rule("vehicle.profiles.*.w_max_rad_s", lambda v, c: v > c.sib("w_min_rad_s"),
-         lambda c: f"expected a number > w_min_rad_s = {c.sib('w_min_rad_s')!r}"),
-    Rule("vehicle.profiles.*.motor_tau_s", lambda v, c: v > 0, _POS),
-    Rule("vehicle.profiles.*.u_max_*", lambda v, c: v > 0, _POS),
-    Rule("vehicle.profiles.*.g_m_s2", lambda v, c: v > 0, _POS),
-    Rule("vehicle.profile", lambda v, c: v in c.get("vehicle.profiles"),
-         lambda c: "expected the name of a profile in vehicle.profiles "
-                   f"({', '.join(c.get('vehicle.profiles'))})"),
-    # uncertainty
-    Rule("uncertainty.*", lambda v, c: v > 0, _POS + " (plant = nominal * scale)"),
-    # disturbances
-    Rule("disturbance.channels.*.omega_rad_s", lambda v, c: v >= 0, _NONNEG),
-    # sensors
-    Rule("sensors.imu.*", lambda v, c: v >= 0, _NONNEG),
-    Rule("sensors.mag.noise_gauss", lambda v, c: v >= 0, _NONNEG),
-    _rate_rule("sensors.sonar.rate_hz"),
-    Rule("sensors.sonar.noise_m", lambda v, c: v >= 0, _NONNEG),
-    Rule("sensors.sonar.min_range_m", lambda v, c: v >= 0, _NONNEG),
-    Rule("sensors.sonar.max_range_m", lambda v, c: v > c.sib("min_range_m"),
-         lambda c: f"expected a number > min_range_m = {c.sib('min_range_m')!r}"),
-    Rule("sensors.sonar.outlier_prob", lambda v, c: 0.0 <= v <= 1.0, "expected a probability in [0, 1]"),
-    Rule("sensors.sonar.mount_offset_m", lambda v, c: v >= 0, _NONNEG),
-    _rate_rule("sensors.baro.rate_hz"),
-    Rule("sensors.baro.noise_pa", lambda v, c: v >= 0, _NONNEG),
-    Rule("sensors.baro.bias_init_pa", lambda v, c: v >= 0, _NONNEG),
-    Rule("sensors.baro.ground_pressure_pa", lambda v, c: v > 0, _POS),
-    # estimator: standard deviations and gates
-    Rule("estimator.*.*", lambda v, c: v > 0, _POS),
-    # controller
-    Rule("controller.type", lambda v, c: v in CONTROLLER_TYPES,
-         lambda c: f"expected one of {', '.join(sorted(CONTROLLER_TYPES))}"),
-    Rule("controller.saturation", lambda v, c: v in ("tanh", "hard"), "expected one of tanh, hard"),
-    Rule("controller.*.switching", lambda v, c: v in ("sign", "tanh"), "expected one of sign, tanh"),
-    Rule("controller.asmc.channels.*.lam", lambda v, c: v > 0, _POS),
-    Rule("controller.asmc.channels.*.alpha", lambda v, c: v > 0.5,
-         "expected a number > 0.5 (eq. 17 needs alpha > 1/2)"),
-    Rule("controller.asmc.channels.*.beta", lambda v, c: v > 0, _POS + " (eq. 17)"),
-    Rule("controller.asmc.channels.*.pi_bar", lambda v, c: v > 0, _POS + " (eq. 34)"),
-    Rule("controller.asmc.channels.*.kappa", lambda v, c: v > 0, _POS + " (eq. 33)"),
-    Rule("controller.asmc.channels.*.pi_min", lambda v, c: v > 0, _POS + " (eq. 34)"),
-    Rule("controller.asmc.channels.*.pi0", lambda v, c: v >= c.sib("pi_min"),
-         lambda c: f"expected a number >= pi_min = {c.sib('pi_min')!r}"),
-    Rule("controller.*.channels.*.boundary_layer", lambda v, c: v > 0, _POS),
-    Rule("controller.smc.channels.*.lam", lambda v, c: v > 0, _POS),
-    Rule("controller.smc.channels.*.k", lambda v, c: v > 0, _POS),
-    # fts: adaptive backstepping fast terminal SMC (control/fts.py); boundary_layer is covered above
-    Rule("controller.fts.channels.*.q", lambda v, c: 0 < v < 1, "expected an exponent in (0, 1) (terminal term)"),
-    Rule("controller.fts.channels.*.r", lambda v, c: 0 < v < 1, "expected an exponent in (0, 1) (reaching law)"),
-    Rule("controller.fts.channels.*.a", lambda v, c: v > 0, _POS),
-    Rule("controller.fts.channels.*.b", lambda v, c: v > 0, _POS),
-    Rule("controller.fts.channels.*.eps", lambda v, c: v > 0, _POS + " (non-singular region of the terminal term)"),
-    Rule("controller.fts.channels.*.c1", lambda v, c: v >= 0, _NONNEG),
-    Rule("controller.fts.channels.*.k1", lambda v, c: v >= 0, _NONNEG),
-    Rule("controller.fts.channels.*.k2", lambda v, c: v >= 0, _NONNEG),
-    Rule("controller.fts.channels.*.gamma", lambda v, c: v >= 0, _NONNEG + " (0: no adaptation)"),
-    Rule("controller.fts.channels.*.sigma", lambda v, c: v >= 0, _NONNEG + " (0: no leakage)"),
-    Rule("controller.fts.channels.*.rho0", lambda v, c: v >= 0, _NONNEG),
-    # pid: cascaded PID (control/pid.py)
-    Rule("controller.pid.channels.*.*", lambda v, c: v >= 0, _NONNEG),
-    Rule("controller.pid.channels.*.rate_max", lambda v, c: v > 0, _POS + " (rate setpoint limit)"),
-    Rule("controller.pid.channels.*.d_lpf_hz", lambda v, c: v > 0, _POS + " (derivative low-pass)"),
-    # scenario
-    Rule("scenario.name", lambda v, c: bool(re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", v)),
-         "expected a name of letters, digits, '_', '-', '.' (it names the run directory)"),
-    Rule("scenario.duration_s", lambda v, c: v > 0, _POS),
-    Rule("scenario.initial.altitude_m", lambda v, c: v >= 0, _NONNEG + " (the ground is at 0)"),
-    Rule("scenario.initial.roll_rad", lambda v, c: abs(v) < math.pi / 2, _TILT),
-    Rule("scenario.initial.pitch_rad", lambda v, c: abs(v) < math.pi / 2, _TILT),
-    # links
-    Rule("links.instance", lambda v, c: 0 <= v <= 254,
-         "expected an integer in 0..254 (sysid = instance + 1)"),
-    Rule("links.name", lambda v, c: v == "" or bool(re.fullmatch(r"[A-Za-z0-9_-]+", v)),
-         "expected empty (mambo<i+1>) or a name of letters, digits, '_', '-' (it is a Zenoh key chunk)"),
-    Rule("links.host", lambda v, c: v != "", "expected a host name or address"),
-    Rule("links.hil_port", lambda v, c: _port_ok(v, c, True), _PORT_I),
-    Rule("links.gcs_port", lambda v, c: _port_ok(v, c, False), "expected a port 1..65535"),
-    Rule("links.api_port", lambda v, c: _port_ok(v, c, True), _PORT_I),
-    Rule("links.signing_key_env", lambda v, c: v == "" or bool(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", v)),
-         "expected empty (no key from the environment) or an environment variable name"),
-    # zenoh
-    Rule("zenoh.mode", lambda v, c: v in ("peer", "client", "router"),
-         "expected one of peer, client, router"),
-    Rule("zenoh.tls.key", lambda v, c: bool(v) == bool(c.sib("cert")),
-         "expected a key file exactly when zenoh.tls.cert is set (a certificate and its key go together)"),
-    Rule("zenoh.user", lambda v, c: v == "" or bool(re.fullmatch(r"[^\s:]+", v)),
-         "expected empty or a user name without spaces or ':'"),
-    # run
-    Rule("run.mode", lambda v, c: v in ("lockstep", "realtime"), "expected one of lockstep, realtime"),
-    Rule("run.speed", lambda v, c: v > 0, _POS + " (real-time speed factor)"),
-    Rule("run.seed", lambda v, c: v >= 0, "expected an integer >= 0"),
-    Rule("run.output_dir", lambda v, c: v != "", "expected a directory name"),
-    Rule("run.control_rate_hz", lambda v, c: v > 0, _POS),
-    Rule("run.physics_rate_multiple", lambda v, c: v >= 1, "expected an integer >= 1"),
-    Rule("run.actuator_delay_steps", lambda v, c: v in (0, 1), "expected 0 or 1"),
-    Rule("run.hil_timeout_ms", lambda v, c: v > 0, _POS),
-    Rule("run.actuator_timeout_s", lambda v, c: v > 0, _POS + " (simulated seconds without an actuator message)"),
-    # faults: HIL link fault injection (sitl/faults.py)
-    Rule("faults.seed", lambda v, c: v >= 0, "expected an integer >= 0"),
-    Rule("faults.hil.loss", lambda v, c: 0.0 <= v <= 1.0, "expected a probability in [0, 1]"),
-    Rule("faults.hil.duplicate", lambda v, c: 0.0 <= v <= 1.0, "expected a probability in [0, 1]"),
-    Rule("faults.hil.reorder", lambda v, c: 0.0 <= v <= 1.0, "expected a probability in [0, 1]"),
-    Rule("faults.hil.delay_ms", lambda v, c: v >= 0, _NONNEG),
-    Rule("faults.hil.jitter_ms", lambda v, c: v >= 0, _NONNEG),
-    _rate_rule("run.truth_rate_hz"),
-]
-
-
-def _glob(node: Any, pattern: list[str], path: tuple[str, ...] = ()) -> Iterator[tuple[tuple[str, ...], Any]]:
-    if not pattern:
-        yield path, node
-        return
-    if not isinstance(node, dict):
-        return
-    head, rest = pattern[0], pattern[1:]
-    if "*" in head:
-        rx = re.compile("^" + re.escape(head).replace(r"\*", ".*") + "$")
-        for k, v in node.items():
-            if isinstance(k, str) and rx.match(k):
-                yield from _glob(v, rest, (*path, k))
-    elif head in node:
-        yield from _glob(node[head], rest, (*path, head))
+RANGES = _rules.RULES  # the old name of the table
+FAILSAFE_ACTIONS = _rules.FAILSAFE_ACTIONS  # FS_GCS_ACTION value = index
+SENSOR_FAILSAFE_ACTIONS = _rules.SENSOR_FAILSAFE_ACTIONS  # FS_SNS_ACTION value = index
+_UNRULED = frozenset({("zenoh", "config")})  # passed through unvalidated
 
 
 def _check_ranges(cfg: dict[str, Any], prov: dict[tuple[Any, ...], str]) -> None:
-    for rule in RANGES:
-        for path, v in _glob(cfg, rule.pattern.split(".")):
-            if isinstance(v, (dict, list)):
-                continue
-            ctx = _Ctx(cfg, path)
-            if not rule.ok(v, ctx):
-                exp = rule.expected(ctx) if callable(rule.expected) else rule.expected
-                raise ConfigError(_source_of(prov, path), _dotted(path), exp, v)
+    for path, v in _rules.leaves(cfg, _UNRULED):
+        rule = _rules.rule_for(path)
+        if rule is None:
+            continue
+        exp = _rules.expectation(rule, v, _rules.Ctx(cfg, path))
+        if exp is not None:
+            raise ConfigError(_source_of(prov, path), _dotted(path), exp, v)
 
 
 def _check_profiles_complete(cfg: dict[str, Any], prov: dict[tuple[Any, ...], str]) -> None:
