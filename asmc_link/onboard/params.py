@@ -20,8 +20,11 @@ Naming (at most 16 characters, the MAVLink param_id limit; upper case; index ord
     GF_ALT_MARGIN           geofence breach: estimated altitude above GF_ALT_MAX + this while flying, m
     FS_FENCE_ACTION         what a geofence breach does: 0 none (warning only), 1 land
 
-The gains are the controller's own (`get_gain` / `set_gain`, validated there, settable in flight); the autopilot
-values live in `AutopilotSettings`, seeded from `controller.limits` and `controller.failsafe`.
+The gains are the controller's own (`get_gain` / `set_gain`, settable in flight); the autopilot values live in
+`AutopilotSettings`, seeded from `controller.limits` and `controller.failsafe`. Every parameter's bounds, units,
+description and the reason for its range come from the one rule table (`asmc_link.common.rules`, the same rules
+the configuration loader applies to the key behind it): a PARAM_SET outside them is refused with a one-line
+reason naming the value and the unit, and `ParamTable.meta_at` gives QGC-style metadata. Names match exactly.
 """
 
 from __future__ import annotations
@@ -30,14 +33,36 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from asmc_link.common import config as cfgmod
+from asmc_link.common import rules
 
 CHANNEL_TAGS = {"z": "Z", "phi": "PHI", "theta": "THE", "psi": "PSI"}
 GAIN_ABBREV = {"boundary_layer": "BL"}
 PARAM_ID_LEN = 16
+MAV_PARAM_TYPE_REAL32 = 9  # the only type served and accepted
+FLOAT32_MAX = 3.4028234663852886e38
 FAILSAFE_ACTIONS = cfgmod.FAILSAFE_ACTIONS  # FS_GCS_ACTION value = index
 SENSOR_FAILSAFE_ACTIONS = cfgmod.SENSOR_FAILSAFE_ACTIONS  # FS_SNS_ACTION value = index
+
+# (parameter, AutopilotSettings attribute, configuration key), in index order.
+SETTINGS_PARAMS: tuple[tuple[str, str, str], ...] = (
+    ("GF_ALT_MIN", "min_altitude_m", "controller.limits.min_altitude_m"),
+    ("GF_ALT_MAX", "max_altitude_m", "controller.limits.max_altitude_m"),
+    ("LIM_TILT_MAX", "max_tilt_rad", "controller.limits.max_tilt_rad"),
+    ("TKO_ALT", "takeoff_altitude_m", "controller.limits.takeoff_altitude_m"),
+    ("TKO_CLIMB_RATE", "climb_rate_m_s", "controller.limits.climb_rate_m_s"),
+    ("LND_DESC_RATE", "descent_rate_m_s", "controller.limits.descent_rate_m_s"),
+    ("FS_GCS_TIMEOUT", "gcs_timeout_s", "controller.failsafe.gcs_timeout_s"),
+    ("FS_GCS_ACTION", "failsafe_action", "controller.failsafe.action"),
+    ("FS_SNS_TIMEOUT", "sensor_timeout_s", "controller.failsafe.sensor_timeout_s"),
+    ("FS_SNS_ACTION", "sensor_action", "controller.failsafe.sensor_action"),
+    ("GF_ALT_MARGIN", "fence_margin_m", "controller.failsafe.fence_margin_m"),
+    ("FS_FENCE_ACTION", "fence_action", "controller.failsafe.fence_action"),
+)
+_KEY_OF_ATTR = {attr: key for _, attr, key in SETTINGS_PARAMS}
+_KEY_OF_ATTR["require_gcs_heartbeat"] = "controller.failsafe.require_gcs_heartbeat"
 
 
 def f32(v: float) -> float:
@@ -52,6 +77,22 @@ def gain_param_name(controller_type: str, channel: str, gain: str) -> str:
     if len(name) > PARAM_ID_LEN:
         raise ValueError(f"parameter name {name!r} is longer than {PARAM_ID_LEN} characters")
     return name
+
+
+def gain_key(controller_type: str, channel: str, gain: str) -> str:
+    """The configuration key behind a gain parameter: controller.<type>.channels.<channel>.<gain>."""
+    return f"controller.{controller_type}.channels.{channel}.{gain}"
+
+
+def _nested(flat: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for dotted, v in flat.items():
+        node = out
+        *head, last = dotted.split(".")
+        for k in head:
+            node = node.setdefault(k, {})
+        node[last] = v
+    return out
 
 
 # ---- the autopilot's own settings ----------------------------------------------------------------------------
@@ -76,62 +117,75 @@ class AutopilotSettings:
 
     @classmethod
     def from_config(cls, cfg: dict) -> AutopilotSettings:
-        lim = cfg["controller"]["limits"]
-        fs = cfg["controller"]["failsafe"]
-        s = cls(float(lim["min_altitude_m"]), float(lim["max_altitude_m"]), float(lim["max_tilt_rad"]),
-                float(lim["takeoff_altitude_m"]), float(lim["climb_rate_m_s"]), float(lim["descent_rate_m_s"]),
-                float(fs["gcs_timeout_s"]), str(fs["action"]), bool(fs["require_gcs_heartbeat"]),
-                float(fs.get("sensor_timeout_s", 0.2)), str(fs.get("sensor_action", "land")),
-                float(fs.get("fence_margin_m", 0.3)), str(fs.get("fence_action", "land")))
+        from asmc_link.common.typed import typed  # (msgspec is imported on first use only)
+
+        c = typed(cfg).controller
+        lim, fs = c.limits, c.failsafe
+        s = cls(lim.min_altitude_m, lim.max_altitude_m, lim.max_tilt_rad, lim.takeoff_altitude_m,
+                lim.climb_rate_m_s, lim.descent_rate_m_s, fs.gcs_timeout_s, fs.action, fs.require_gcs_heartbeat,
+                fs.sensor_timeout_s, fs.sensor_action, fs.fence_margin_m, fs.fence_action)
         err = s.problem()
         if err is not None:
             path, what, value = err
             raise cfgmod.ConfigError("configuration", path, what, value)
         return s
 
+    def as_config(self) -> dict[str, Any]:
+        """The settings in the configuration's shape ({"controller": {"limits": ..., "failsafe": ...}})."""
+        return _nested({key: getattr(self, attr) for attr, key in _KEY_OF_ATTR.items()})
+
     def problem(self) -> tuple[str, str, object] | None:
-        """(key path, expectation, value) of the first invalid value, or None."""
-        if not 0.0 <= self.min_altitude_m:
-            return "controller.limits.min_altitude_m", "expected a number >= 0", self.min_altitude_m
-        if not self.max_altitude_m > self.min_altitude_m:
-            return ("controller.limits.max_altitude_m", f"expected a number > min_altitude_m = {self.min_altitude_m}",
-                    self.max_altitude_m)
-        if not 0.0 < self.max_tilt_rad < math.pi / 2:
-            return "controller.limits.max_tilt_rad", "expected an angle in (0, pi/2)", self.max_tilt_rad
-        if not self.min_altitude_m <= self.takeoff_altitude_m <= self.max_altitude_m:
-            return ("controller.limits.takeoff_altitude_m", "expected an altitude inside [min_altitude_m, "
-                    "max_altitude_m]", self.takeoff_altitude_m)
-        for name in ("climb_rate_m_s", "descent_rate_m_s"):
-            v = getattr(self, name)
-            if not 0.0 < v <= 5.0:
-                return f"controller.limits.{name}", "expected a rate in (0, 5] m/s", v
-        if not self.gcs_timeout_s > 0.0:
-            return "controller.failsafe.gcs_timeout_s", "expected a number > 0", self.gcs_timeout_s
-        if self.failsafe_action not in FAILSAFE_ACTIONS:
-            return ("controller.failsafe.action", f"expected one of {', '.join(FAILSAFE_ACTIONS)}",
-                    self.failsafe_action)
-        if not 0.0 < self.sensor_timeout_s <= 10.0:
-            return "controller.failsafe.sensor_timeout_s", "expected a time in (0, 10] s", self.sensor_timeout_s
-        if self.sensor_action not in SENSOR_FAILSAFE_ACTIONS:
-            return ("controller.failsafe.sensor_action", f"expected one of {', '.join(SENSOR_FAILSAFE_ACTIONS)}",
-                    self.sensor_action)
-        if not 0.0 <= self.fence_margin_m <= 10.0:
-            return "controller.failsafe.fence_margin_m", "expected a distance in [0, 10] m", self.fence_margin_m
-        if self.fence_action not in FAILSAFE_ACTIONS:
-            return ("controller.failsafe.fence_action", f"expected one of {', '.join(FAILSAFE_ACTIONS)}",
-                    self.fence_action)
+        """(key path, expectation, value) of the first value its rule (asmc_link.common.rules) refuses, or None."""
+        cfg = self.as_config()
+        for attr, key in _KEY_OF_ATTR.items():
+            rule = rules.rule_for(key)
+            v = getattr(self, attr)
+            exp = None if rule is None else rules.expectation(rule, v, rules.Ctx(cfg, tuple(key.split("."))))
+            if exp is not None:
+                return key, exp, v
         return None
-
-
 
 
 # ---- the table -----------------------------------------------------------------------------------------------
 
+@dataclass(frozen=True)
+class ParamMeta:
+    """One parameter's metadata, as QGC's parameter metadata has it (from the rule table).
+
+    ``min``/``max`` are the bounds (``min_open``/``max_open``: the bound itself is refused); an enum parameter
+    (``values`` non-empty) takes the index of a value: 0 .. len(values) - 1."""
+
+    name: str
+    key: str  # the configuration key behind it
+    units: str
+    min: float | None
+    max: float | None
+    min_open: bool
+    max_open: bool
+    description: str
+    reason: str
+    values: tuple[str, ...] = ()
+
+
+def _meta(name: str, key: str) -> ParamMeta:
+    rule = rules.rule_for(key)
+    if rule is None:  # a controller registered without rules: its own validation only
+        return ParamMeta(name, key, "", None, None, False, False, "", "")
+    if rule.kind == "choice":
+        n = len(rule.choices)
+        return ParamMeta(name, key, "", 0.0, float(n - 1), False, False, rule.description, rule.reason,
+                         tuple(str(c) for c in rule.choices))
+    return ParamMeta(name, key, rules.units_of(rule, key), rule.min, rule.max, rule.min_open, rule.max_open,
+                     rule.description, rule.reason)
+
+
 @dataclass
 class _Param:
     name: str
+    key: str
     get: Callable[[], float]
     set: Callable[[float], None]  # raises ValueError with the reason
+    meta: ParamMeta
 
 
 class ParamTable:
@@ -140,63 +194,87 @@ class ParamTable:
     def __init__(self, controller_type: str, controller, settings: AutopilotSettings,
                  on_settings_change: Callable[[], None] | None = None):
         self.settings = settings
+        self._controller = controller
+        self._type = controller_type
         self._on_settings_change = on_settings_change
         self._params: list[_Param] = []
         from asmc_link.common.vehicle import CHANNELS
 
         names = controller.gain_names() if hasattr(controller, "gain_names") else ()
+        self._gain_names = tuple(names)
         for ch in CHANNELS:
             for g in names:
-                self._add(gain_param_name(controller_type, ch, g),
+                self._add(gain_param_name(controller_type, ch, g), gain_key(controller_type, ch, g),
                           (lambda ch=ch, g=g: controller.get_gain(ch, g)),
-                          (lambda v, ch=ch, g=g: controller.set_gain(ch, g, v)))
-        for name, attr in (("GF_ALT_MIN", "min_altitude_m"), ("GF_ALT_MAX", "max_altitude_m"),
-                           ("LIM_TILT_MAX", "max_tilt_rad"), ("TKO_ALT", "takeoff_altitude_m"),
-                           ("TKO_CLIMB_RATE", "climb_rate_m_s"), ("LND_DESC_RATE", "descent_rate_m_s"),
-                           ("FS_GCS_TIMEOUT", "gcs_timeout_s")):
-            self._add(name, (lambda a=attr: getattr(settings, a)), (lambda v, a=attr: self._set_setting(a, v)))
-        self._add("FS_GCS_ACTION", lambda: float(FAILSAFE_ACTIONS.index(settings.failsafe_action)),
-                  self._set_action)
-        self._add("FS_SNS_TIMEOUT", lambda: settings.sensor_timeout_s,
-                  lambda v: self._set_setting("sensor_timeout_s", v))
-        self._add("FS_SNS_ACTION", lambda: float(SENSOR_FAILSAFE_ACTIONS.index(settings.sensor_action)),
-                  self._set_sensor_action)
-        self._add("GF_ALT_MARGIN", lambda: settings.fence_margin_m, lambda v: self._set_setting("fence_margin_m", v))
-        self._add("FS_FENCE_ACTION", lambda: float(FAILSAFE_ACTIONS.index(settings.fence_action)),
-                  self._set_fence_action)
+                          (lambda v, ch=ch, g=g: self._set_gain(ch, g, v)))
+        for name, attr, key in SETTINGS_PARAMS:
+            rule = rules.rule_for(key)
+            if rule is not None and rule.kind == "choice":
+                self._add(name, key, (lambda a=attr, r=rule: float(r.choices.index(getattr(settings, a)))),
+                          (lambda v, a=attr, r=rule: self._set_choice(a, r, v)))
+            else:
+                self._add(name, key, (lambda a=attr: getattr(settings, a)),
+                          (lambda v, a=attr: self._set_setting(a, v)))
         self._index = {p.name: i for i, p in enumerate(self._params)}
         if len(self._index) != len(self._params):
             raise ValueError("duplicate parameter names")
 
-    def _add(self, name: str, get, set_) -> None:
-        self._params.append(_Param(name, get, set_))
+    def _add(self, name: str, key: str, get, set_) -> None:
+        self._params.append(_Param(name, key, get, set_, _meta(name, key)))
+
+    # ---- setters: the rule first (bounds, units, reason), then the owner's own validation ----
+    def _gains_config(self, channel: str, gain: str, v: float) -> dict[str, Any]:
+        c = self._controller
+        gains = {g: c.get_gain(channel, g) for g in self._gain_names}
+        gains[gain] = v
+        return {"controller": {self._type: {"channels": {channel: gains}}}}
+
+    def _set_gain(self, channel: str, gain: str, v: float) -> None:
+        key = gain_key(self._type, channel, gain)
+        rule = rules.rule_for(key)
+        if rule is not None:
+            why = rules.param_reason(rule, v, rules.Ctx(self._gains_config(channel, gain, v), tuple(key.split("."))))
+            if why is not None:
+                raise ValueError(why)
+        try:
+            self._controller.set_gain(channel, gain, v)
+        except ValueError as e:
+            raise ValueError(_short_reason(str(e))) from None
 
     def _set_setting(self, attr: str, v: float) -> None:
-        old = getattr(self.settings, attr)
-        setattr(self.settings, attr, v)
-        err = self.settings.problem()
-        if err is not None:
-            setattr(self.settings, attr, old)
-            raise ValueError(err[1].replace("expected", "must be", 1))
+        s = self.settings
+        key = _KEY_OF_ATTR[attr]
+        rule = rules.rule_for(key)
+        old = getattr(s, attr)
+        setattr(s, attr, v)
+        try:
+            if rule is not None:
+                why = rules.param_reason(rule, v, rules.Ctx(s.as_config(), tuple(key.split("."))))
+                if why is not None:
+                    raise ValueError(why)
+            err = s.problem()  # another value the change makes invalid (TKO_ALT outside the new fence)
+            if err is not None:
+                path, what, value = err
+                raise ValueError(f"would make {self._name_of_key(path)} = {rules._g(value)} invalid: "
+                                 + what.replace("expected", "must be", 1))
+        except ValueError:
+            setattr(s, attr, old)
+            raise
+        self._changed()
+
+    def _set_choice(self, attr: str, rule: rules.Rule, v: float) -> None:
+        if not (v.is_integer() and 0 <= v < len(rule.choices)):
+            opts = " or ".join(f"{i} ({c})" for i, c in enumerate(rule.choices))
+            raise ValueError(f"must be {opts}, got {rules._g(v)} ({rule.description})")
+        setattr(self.settings, attr, rule.choices[int(v)])
+        self._changed()
+
+    def _changed(self) -> None:
         if self._on_settings_change is not None:
             self._on_settings_change()
 
-    def _set_action(self, v: float) -> None:
-        if v not in (0.0, 1.0):
-            raise ValueError("must be 0 (none) or 1 (land)")
-        self.settings.failsafe_action = FAILSAFE_ACTIONS[int(v)]
-
-    def _set_fence_action(self, v: float) -> None:
-        if v not in (0.0, 1.0):
-            raise ValueError("must be 0 (none) or 1 (land)")
-        self.settings.fence_action = FAILSAFE_ACTIONS[int(v)]
-
-    def _set_sensor_action(self, v: float) -> None:
-        if v not in (0.0, 1.0):
-            raise ValueError("must be 0 (land) or 1 (cut)")
-        self.settings.sensor_action = SENSOR_FAILSAFE_ACTIONS[int(v)]
-        if self._on_settings_change is not None:
-            self._on_settings_change()
+    def _name_of_key(self, key: str) -> str:
+        return next((p.name for p in self._params if p.key == key), key)
 
     # ---- access ----
     def __len__(self) -> int:
@@ -207,26 +285,39 @@ class ParamTable:
         return [p.name for p in self._params]
 
     def index_of(self, name: str) -> int | None:
-        i = self._index.get(name)
-        if i is None:
-            i = self._index.get(name.upper())
-        return i
+        """The index of exactly this name (MAVLink param ids are case-sensitive), or None."""
+        return self._index.get(name)
 
     def name_at(self, index: int) -> str:
         return self._params[index].name
 
+    def meta_at(self, index: int) -> ParamMeta:
+        """Min, max, units, description and the reason for the range of parameter `index`."""
+        return self._params[index].meta
+
     def value_at(self, index: int) -> float:
         return f32(float(self._params[index].get()))
 
-    def set_at(self, index: int, value: float) -> str | None:
-        """Set parameter `index` to float32(value); None on success, else the reason (nothing changed)."""
-        if not isinstance(value, (int, float)) or not math.isfinite(value):
-            return "not a finite number"
+    def set_at(self, index: int, value: float, param_type: int | None = None) -> str | None:
+        """Set parameter `index` to float32(value); None on success, else the one-line reason (nothing changed).
+
+        ``param_type`` (PARAM_SET.param_type, if the caller has it): anything but REAL32 is refused."""
+        if param_type is not None and param_type != MAV_PARAM_TYPE_REAL32:
+            return f"param_type {param_type} refused: every parameter is REAL32 ({MAV_PARAM_TYPE_REAL32})"
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            return f"not a number: {value!r}"
         p = self._params[index]
+        v = float(value)
+        if math.isfinite(v):
+            if abs(v) > FLOAT32_MAX:
+                return f"{rules._g(v)} does not fit a float32"
+            v = f32(v)
+        elif rules.rule_for(p.key) is None:
+            return f"not a finite number, got {rules._g(v)}"
         try:
-            p.set(f32(float(value)))
+            p.set(v)  # NaN and inf fail the rule's bounds, with its units and reason
         except ValueError as e:
-            return _short_reason(str(e))
+            return str(e)
         return None
 
 
