@@ -1,7 +1,10 @@
 """Build the configured flight controller from YAML section `controller` (a small registry by type name).
 
 Registered: asmc, smc, fts (Labbadi-Cherkaoui [13], control/fts.py), pid (control/pid.py); further
-controllers register a builder with `register`.
+controllers register a builder with `register`. The names are declared once, in
+`asmc_link.common.rules.CONTROLLER_TYPES` (what the configuration accepts as controller.type; common cannot import
+onboard): this module checks at import that it has a builder for each built-in name, and `register` adds the name
+there too.
 """
 
 from __future__ import annotations
@@ -9,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from asmc_link.common.config import register_controller_type
+from asmc_link.common.rules import BUILTIN_CONTROLLERS
 from asmc_link.common.vehicle import VehicleParams
 from asmc_link.onboard.control.asmc import ASMC, ASMCConfig
 from asmc_link.onboard.control.base import Controller
@@ -36,6 +41,8 @@ def _pid(cfg: Mapping[str, Any], nominal: VehicleParams) -> Controller:
 
 
 REGISTRY: dict[str, Builder] = {"asmc": _asmc, "smc": _smc, "fts": _fts, "pid": _pid}
+if set(REGISTRY) != set(BUILTIN_CONTROLLERS):  # the one list of names and the builders must agree
+    raise ImportError(f"controller builders {sorted(REGISTRY)} != rules.BUILTIN_CONTROLLERS {BUILTIN_CONTROLLERS}")
 
 
 def register(name: str, builder: Builder) -> None:
@@ -43,6 +50,7 @@ def register(name: str, builder: Builder) -> None:
     if name in REGISTRY:
         raise ValueError(f"controller type {name!r} is already registered")
     REGISTRY[name] = builder
+    register_controller_type(name)  # controller.type: <name> is then valid in the configuration
 
 
 def make_controller(controller_cfg: Mapping[str, Any], nominal: VehicleParams) -> Controller:
