@@ -26,6 +26,8 @@ path, the value and what was expected::
 
     config error: runs.yaml: controller.asmc.channels.phi.alpha = 0.3: expected a number > 0.5 (eq. 17 ...)
 
+``typed(cfg)`` gives the same configuration as typed, frozen Structs (``asmc_link/common/typed.py``).
+
 Programs turn it into exit status 2 without a traceback: decorate ``main`` with ``exit_on_config_error``, or
 call ``config_error_exit(err)`` in an ``except ConfigError`` block.
 """
@@ -66,6 +68,7 @@ __all__ = [
     "CONTROLLER_TYPES",
     "DEFAULT_SCENARIO",
     "RANGES",
+    "typed",
 ]
 
 DEFAULT_SCENARIO = "paper-study"  # what `asmc-gcs fly` flies with no scenario argument
@@ -682,6 +685,15 @@ def load_config(scenario: str | None = None, config_file: str | None = None,
     _check_profiles_complete(cfg, prov)
     _check_ranges(cfg, prov)
     return cfg
+
+
+def typed(cfg: dict[str, Any]) -> Any:
+    """``cfg`` as typed, frozen Structs (``typed(cfg).run.control_rate_hz``; ``asmc_link.common.typed``).
+
+    msgspec is imported here, on first use, so that a process that only needs the dict does not pay for it."""
+    from asmc_link.common.typed import typed as _typed
+
+    return _typed(cfg)
 
 
 def dump_config(cfg: dict[str, Any], path: str | Path, header: str | None = None) -> None:
