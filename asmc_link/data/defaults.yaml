@@ -1,5 +1,6 @@
 # asmc-link packaged defaults. Layers: this file < scenario file < --config FILE < --set key.path=value.
-# Every key that may be set appears here; an unknown key is an error. Units are in the key names.
+# Every key that may be set appears here; an unknown key is an error. Units are in the key names. Each value's
+# bounds, units and the reason for its range: asmc_link/common/rules.py (also the MAVLink parameters' bounds).
 
 vehicle:
   profile: paper            # which entry of vehicle.profiles flies (and is shown in every run's output)
@@ -152,10 +153,10 @@ controller:
   limits:
     min_altitude_m: 0.1       # geofence floor for takeoff and altitude setpoints (land with MAV_CMD_NAV_LAND)
     max_altitude_m: 3.0       # geofence ceiling; MAV_CMD_MISSION_START is denied if the scenario goes higher
-    max_tilt_rad: 0.8         # largest commanded |roll|, |pitch| (SET_ATTITUDE_TARGET); must be < pi/2
+    max_tilt_rad: 0.8         # largest commanded |roll|, |pitch| (SET_ATTITUDE_TARGET); <= 1 rad (thrust holds to 1.03)
     takeoff_altitude_m: 0.5   # MAV_CMD_NAV_TAKEOFF without an altitude (param7 NaN), and set mode TAKEOFF
-    climb_rate_m_s: 0.5       # takeoff ramp
-    descent_rate_m_s: 0.4     # landing ramp
+    climb_rate_m_s: 0.5       # takeoff ramp, 0.05 .. 3 m/s
+    descent_rate_m_s: 0.4     # landing ramp = touchdown speed, 0.05 .. 1 m/s
   failsafe:
     gcs_timeout_s: 3.0        # no GCS HEARTBEAT (MAV_TYPE_GCS) for this long (vehicle time) while flying ...
     action: land              # ... does this: land | none
