@@ -8,7 +8,8 @@ A key's rule is the FIRST rule that matches it: specific keys come before the pa
 Two renderings of a failed check, from the same rule:
 
 - the loader's: ``expected a number in (0.5, 200] 1/s (eq. 17 needs alpha > 1/2; ...)`` (``expectation``);
-- the parameter protocol's: ``must be in (0.5, 200] 1/s, got 1e+09 (eq. 17 ...)`` (``param_reason``).
+- the parameter protocol's: ``must be in (0.5, 200] 1/s, got 1e+09 (eq. 17 ...)`` (``param_reason``; NaN and
+  inf: ``must be a finite number in ...``).
 
 Cross-key conditions (a ceiling above its floor, a rate that divides the control rate) are a rule's ``check``,
 evaluated on a ``Ctx``: the configuration as a nested mapping (the loader's dict, or the live parameters in the
@@ -168,7 +169,7 @@ def param_reason(rule: Rule, v: float, ctx: Ctx) -> str | None:
     w = violation(rule, v, ctx)
     if w is None:
         return None
-    w = re.sub(r"^expected (a number |an integer )?", "must be ", w)
+    w = re.sub(r"^expected (a number |an integer )?", "must be " if math.isfinite(v) else "must be a finite number ", w)
     return f"{w}, got {_g(v)} ({rule.reason})"
 
 

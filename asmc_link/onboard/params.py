@@ -265,7 +265,8 @@ class ParamTable:
     def _set_choice(self, attr: str, rule: rules.Rule, v: float) -> None:
         if not (v.is_integer() and 0 <= v < len(rule.choices)):
             opts = " or ".join(f"{i} ({c})" for i, c in enumerate(rule.choices))
-            raise ValueError(f"must be {opts}, got {rules._g(v)} ({rule.description})")
+            finite = "" if math.isfinite(v) else "a finite number: "
+            raise ValueError(f"must be {finite}{opts}, got {rules._g(v)} ({rule.description})")
         setattr(self.settings, attr, rule.choices[int(v)])
         self._changed()
 

@@ -78,6 +78,8 @@ def test_every_parameter_refuses_outside_its_bounds_nan_and_inf(kind, name, i):
         if not m.values:
             assert why.startswith("must be ") and (not m.units or f" {m.units}," in why), (name, why)
             assert m.reason in why
+        if not math.isfinite(v):
+            assert why.startswith("must be a finite number"), (name, why)
         assert t.value_at(i) == before, name
 
 
@@ -103,7 +105,7 @@ def test_enums_take_an_index_and_refuse_non_integers(name):
     assert m.values and (m.min, m.max) == (0.0, len(m.values) - 1)
     for bad in (0.5, -1.0, 2.0, 1e9, math.nan, math.inf):
         why = t.set_at(i, bad)
-        assert why is not None and why.startswith("must be 0 (") and _num(bad) in why, (bad, why)
+        assert why is not None and why.startswith("must be ") and "0 (" in why and _num(bad) in why, (bad, why)
     for k in range(len(m.values)):
         assert t.set_at(i, float(k)) is None and t.value_at(i) == float(k)
 
