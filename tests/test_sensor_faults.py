@@ -110,7 +110,7 @@ def test_bad_sensor_fault_events_are_one_line_errors(value, path, needle):
 
 
 @pytest.mark.parametrize("setting, needle", [
-    ("controller.failsafe.sensor_timeout_s=0", "(0, 10]"),
+    ("controller.failsafe.sensor_timeout_s=0", "[0.1, 10]"),
     ("controller.failsafe.sensor_action=hover", "land, cut"),
 ])
 def test_sensor_failsafe_settings_have_ranges(setting, needle):

@@ -152,19 +152,9 @@ class Bridge:
 
 
 def validate(cfg: dict) -> None:
-    key_from_config(cfg)  # a missing, unreadable or bad signing key is a config error (exit 2)
-    zc = cfg["zenoh"]
-    for topic, hz in zc["state_rates_hz"].items():
-        if hz < 0:
-            raise cfgmod.ConfigError("configuration", f"zenoh.state_rates_hz.{topic}", "expected a rate >= 0", hz)
-    for key in ("command_timeout_s", "in_progress_timeout_s", "heartbeat_timeout_s"):
-        if zc[key] <= 0:
-            raise cfgmod.ConfigError("configuration", f"zenoh.{key}", "expected a number > 0", zc[key])
-    if zc["command_retries"] < 0:
-        raise cfgmod.ConfigError("configuration", "zenoh.command_retries", "expected an integer >= 0",
-                                 zc["command_retries"])
-    if not 1 <= zc["gcs_sysid"] <= 255:
-        raise cfgmod.ConfigError("configuration", "zenoh.gcs_sysid", "expected 1..255", zc["gcs_sysid"])
+    """What the loader cannot check: the signing key (a missing, unreadable or bad key is a config error, exit
+    2). The zenoh section's ranges are the rule table's (asmc_link/common/rules.py), checked at load."""
+    key_from_config(cfg)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,7 +27,7 @@ class _S(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 # ---- vehicle ------------------------------------------------------------------------------------------------
 
-class Profile(_S):
+class Profile(_S, frozen=True, forbid_unknown_fields=True):
     """One vehicle profile (vehicle.profiles.<name>); units in the names."""
 
     mass_kg: float
@@ -54,7 +54,7 @@ class Profile(_S):
     g_m_s2: float
 
 
-class Vehicle(_S):
+class Vehicle(_S, frozen=True, forbid_unknown_fields=True):
     profile: str
     profiles: dict[str, Profile]
 
@@ -64,7 +64,7 @@ class Vehicle(_S):
         return self.profiles[self.profile]
 
 
-class Uncertainty(_S):
+class Uncertainty(_S, frozen=True, forbid_unknown_fields=True):
     """plant parameter = nominal * scale."""
 
     mass_scale: float
@@ -73,13 +73,13 @@ class Uncertainty(_S):
     kd_scale: float
 
 
-class Sine(_S):
+class Sine(_S, frozen=True, forbid_unknown_fields=True):
     amplitude: float
     omega_rad_s: float
     phase_rad: float
 
 
-class Channels4(_S):
+class Channels4(_S, frozen=True, forbid_unknown_fields=True):
     """Something per channel z, phi, theta, psi."""
 
     z: Any
@@ -88,14 +88,14 @@ class Channels4(_S):
     psi: Any
 
 
-class DisturbanceChannels(_S):
+class DisturbanceChannels(_S, frozen=True, forbid_unknown_fields=True):
     z: Sine
     phi: Sine
     theta: Sine
     psi: Sine
 
 
-class Event(_S):
+class Event(_S, frozen=True, forbid_unknown_fields=True):
     t_s: float
     duration_s: float
     force_up_n: float
@@ -103,14 +103,14 @@ class Event(_S):
     torque_body_n_m: tuple[float, float, float]
 
 
-class Disturbance(_S):
+class Disturbance(_S, frozen=True, forbid_unknown_fields=True):
     channels: DisturbanceChannels
     events: tuple[Event, ...]
 
 
 # ---- sensors, estimator -------------------------------------------------------------------------------------
 
-class Imu(_S):
+class Imu(_S, frozen=True, forbid_unknown_fields=True):
     gyro_noise_density_rad_s_rthz: float
     gyro_bias_init_rad_s: float
     gyro_bias_rw_rad_s2_rthz: float
@@ -119,12 +119,12 @@ class Imu(_S):
     accel_bias_rw_m_s3_rthz: float
 
 
-class Mag(_S):
+class Mag(_S, frozen=True, forbid_unknown_fields=True):
     field_ned_gauss: tuple[float, float, float]
     noise_gauss: float
 
 
-class Sonar(_S):
+class Sonar(_S, frozen=True, forbid_unknown_fields=True):
     rate_hz: float
     noise_m: float
     min_range_m: float
@@ -133,14 +133,14 @@ class Sonar(_S):
     mount_offset_m: float
 
 
-class Baro(_S):
+class Baro(_S, frozen=True, forbid_unknown_fields=True):
     rate_hz: float
     noise_pa: float
     bias_init_pa: float
     ground_pressure_pa: float
 
 
-class Flow(_S):
+class Flow(_S, frozen=True, forbid_unknown_fields=True):
     rate_hz: float
     noise_m_s: float
     min_altitude_m: float
@@ -148,7 +148,7 @@ class Flow(_S):
     quality: int
 
 
-class Sensors(_S):
+class Sensors(_S, frozen=True, forbid_unknown_fields=True):
     imu: Imu
     mag: Mag
     sonar: Sonar
@@ -156,7 +156,7 @@ class Sensors(_S):
     flow: Flow
 
 
-class AttitudeEstimator(_S):
+class AttitudeEstimator(_S, frozen=True, forbid_unknown_fields=True):
     gyro_noise_rad_s: float
     gyro_bias_rw_rad_s2: float
     accel_noise_m_s2: float
@@ -168,7 +168,7 @@ class AttitudeEstimator(_S):
     vz_noise_m_s: float
 
 
-class AltitudeEstimator(_S):
+class AltitudeEstimator(_S, frozen=True, forbid_unknown_fields=True):
     accel_noise_m_s2: float
     accel_bias_rw_m_s3: float
     sonar_noise_m: float
@@ -177,14 +177,14 @@ class AltitudeEstimator(_S):
     gate_sigma: float
 
 
-class Estimator(_S):
+class Estimator(_S, frozen=True, forbid_unknown_fields=True):
     attitude: AttitudeEstimator
     altitude: AltitudeEstimator
 
 
 # ---- controller ---------------------------------------------------------------------------------------------
 
-class ASMCGains(_S):
+class ASMCGains(_S, frozen=True, forbid_unknown_fields=True):
     lam: float
     alpha: float
     beta: float
@@ -195,13 +195,13 @@ class ASMCGains(_S):
     boundary_layer: float
 
 
-class SMCGains(_S):
+class SMCGains(_S, frozen=True, forbid_unknown_fields=True):
     lam: float
     k: float
     boundary_layer: float
 
 
-class FTSGains(_S):
+class FTSGains(_S, frozen=True, forbid_unknown_fields=True):
     c1: float
     a: float
     b: float
@@ -216,7 +216,7 @@ class FTSGains(_S):
     boundary_layer: float
 
 
-class PIDGains(_S):
+class PIDGains(_S, frozen=True, forbid_unknown_fields=True):
     k_outer: float
     rate_max: float
     kp: float
@@ -226,55 +226,55 @@ class PIDGains(_S):
     d_lpf_hz: float
 
 
-class ASMCChannels(_S):
+class ASMCChannels(_S, frozen=True, forbid_unknown_fields=True):
     z: ASMCGains
     phi: ASMCGains
     theta: ASMCGains
     psi: ASMCGains
 
 
-class SMCChannels(_S):
+class SMCChannels(_S, frozen=True, forbid_unknown_fields=True):
     z: SMCGains
     phi: SMCGains
     theta: SMCGains
     psi: SMCGains
 
 
-class FTSChannels(_S):
+class FTSChannels(_S, frozen=True, forbid_unknown_fields=True):
     z: FTSGains
     phi: FTSGains
     theta: FTSGains
     psi: FTSGains
 
 
-class PIDChannels(_S):
+class PIDChannels(_S, frozen=True, forbid_unknown_fields=True):
     z: PIDGains
     phi: PIDGains
     theta: PIDGains
     psi: PIDGains
 
 
-class ASMC(_S):
+class ASMC(_S, frozen=True, forbid_unknown_fields=True):
     switching: str
     auxiliary: bool
     channels: ASMCChannels
 
 
-class SMC(_S):
+class SMC(_S, frozen=True, forbid_unknown_fields=True):
     switching: str
     channels: SMCChannels
 
 
-class FTS(_S):
+class FTS(_S, frozen=True, forbid_unknown_fields=True):
     switching: str
     channels: FTSChannels
 
 
-class PID(_S):
+class PID(_S, frozen=True, forbid_unknown_fields=True):
     channels: PIDChannels
 
 
-class Limits(_S):
+class Limits(_S, frozen=True, forbid_unknown_fields=True):
     """The autopilot's limits (parameters GF_ALT_MIN .. LND_DESC_RATE)."""
 
     min_altitude_m: float
@@ -285,7 +285,7 @@ class Limits(_S):
     descent_rate_m_s: float
 
 
-class Failsafe(_S):
+class Failsafe(_S, frozen=True, forbid_unknown_fields=True):
     """The failsafes (parameters FS_*, GF_ALT_MARGIN)."""
 
     gcs_timeout_s: float
@@ -313,27 +313,27 @@ class Controller(msgspec.Struct, frozen=True):
 
 # ---- scenario, links, zenoh, run, faults --------------------------------------------------------------------
 
-class Initial(_S):
+class Initial(_S, frozen=True, forbid_unknown_fields=True):
     altitude_m: float
     roll_rad: float
     pitch_rad: float
     yaw_rad: float
 
 
-class Scenario(_S):
+class Scenario(_S, frozen=True, forbid_unknown_fields=True):
     name: str
     duration_s: float
     initial: Initial
     references: dict[str, tuple[tuple[float, float], ...]]  # channel -> ((t_s, value), ...)
 
 
-class Home(_S):
+class Home(_S, frozen=True, forbid_unknown_fields=True):
     latitude_deg: float
     longitude_deg: float
     altitude_amsl_m: float
 
 
-class Links(_S):
+class Links(_S, frozen=True, forbid_unknown_fields=True):
     instance: int
     name: str
     host: str
@@ -346,14 +346,14 @@ class Links(_S):
     home: Home
 
 
-class Tls(_S):
+class Tls(_S, frozen=True, forbid_unknown_fields=True):
     root_ca: str
     cert: str
     key: str
     verify_name: bool
 
 
-class Zenoh(_S):
+class Zenoh(_S, frozen=True, forbid_unknown_fields=True):
     mode: str
     listen: tuple[str, ...]
     connect: tuple[str, ...]
@@ -370,7 +370,7 @@ class Zenoh(_S):
     gcs_sysid: int
 
 
-class Run(_S):
+class Run(_S, frozen=True, forbid_unknown_fields=True):
     mode: str
     speed: float
     seed: int
@@ -392,7 +392,7 @@ class Run(_S):
         return 1.0 / self.control_rate_hz
 
 
-class HilFaults(_S):
+class HilFaults(_S, frozen=True, forbid_unknown_fields=True):
     loss: float
     duplicate: float
     reorder: float
@@ -400,7 +400,7 @@ class HilFaults(_S):
     jitter_ms: float
 
 
-class SensorFault(_S):
+class SensorFault(_S, frozen=True, forbid_unknown_fields=True):
     t_s: float
     duration_s: float
     sensor: str
@@ -408,13 +408,13 @@ class SensorFault(_S):
     value: float | tuple[float, ...] | None
 
 
-class Faults(_S):
+class Faults(_S, frozen=True, forbid_unknown_fields=True):
     seed: int
     hil: HilFaults
     sensors: tuple[SensorFault, ...]
 
 
-class Config(_S):
+class Config(_S, frozen=True, forbid_unknown_fields=True):
     """The whole configuration, typed and frozen."""
 
     vehicle: Vehicle
