@@ -141,3 +141,109 @@ class Disturbance:
                 ty += tau[1]
                 tz += tau[2]
         return (fn, fe, fz), (tx, ty, tz)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Wind: steady plus gusts, acting through the airspeed (sitl.plant with an `AeroParams`)
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """The `disturbance.wind` section. Wind velocity (NED, m/s, the air's motion over the ground):
+
+        w(t) = steady_ned_m_s + g(t),  per axis i  g_i[k+1] = a g_i[k] + gust_std_m_s[i] sqrt(1 - a^2) n_i[k],
+        a = exp(-dt / gust_time_constant_s),  n ~ N(0, 1) from the seeded Generator handed in.
+
+    A first-order Gauss-Markov process (Dryden's turbulence spectrum to first order: the longitudinal Dryden
+    filter is sigma sqrt(2 L / (pi V)) / (1 + L/V s), i.e. a time constant tau = L / V; MIL-F-8785C). It
+    starts in its stationary distribution, so the gust std is gust_std_m_s at every time."""
+
+    enabled: bool = False
+    steady_ned_m_s: tuple[float, float, float] = ZERO3
+    gust_std_m_s: tuple[float, float, float] = ZERO3
+    gust_time_constant_s: float = 1.0
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None) -> WindConfig:
+        d = dict(d or {})
+        w = "disturbance.wind"
+        keys = ("enabled", "steady_ned_m_s", "gust_std_m_s", "gust_time_constant_s")
+        unknown = sorted(set(d) - set(keys))
+        if unknown:
+            raise ValueError(f"{w}.{unknown[0]}: unknown key, expected one of {', '.join(keys)}")
+        enabled = d.get("enabled", False)
+        if not isinstance(enabled, bool):
+            raise ValueError(f"{w}.enabled: expected true or false, got {enabled!r}")
+        steady = _vector3(d.get("steady_ned_m_s", ZERO3), f"{w}.steady_ned_m_s", "[north, east, down] m/s")
+        std = _vector3(d.get("gust_std_m_s", ZERO3), f"{w}.gust_std_m_s", "[north, east, down] m/s >= 0")
+        if min(std) < 0.0:
+            raise ValueError(f"{w}.gust_std_m_s: expected standard deviations >= 0, got {list(std)}")
+        tau = _number(d.get("gust_time_constant_s", 1.0), f"{w}.gust_time_constant_s", "a time > 0")
+        if tau <= 0.0:
+            raise ValueError(f"{w}.gust_time_constant_s: expected a time > 0, got {tau}")
+        return cls(enabled, steady, std, tau)
+
+
+class Wind:
+    """The wind of `WindConfig`, stepped once per control period: `step()` returns the wind (NED m/s) to hold
+    over the coming period and then advances the gusts. Deterministic for the Generator's seed."""
+
+    def __init__(self, cfg: WindConfig, rng: Any, dt_s: float, block: int = 1024):
+        self.cfg = cfg
+        self._rng = rng
+        self._block = block
+        a = math.exp(-dt_s / cfg.gust_time_constant_s)
+        self._a = a
+        b = math.sqrt(max(0.0, 1.0 - a * a))
+        self._b = tuple(s * b for s in cfg.gust_std_m_s)
+        self._gusty = any(s > 0.0 for s in cfg.gust_std_m_s)
+        self._buf: list[float] = []
+        self._i = 0
+        self.gust = [0.0, 0.0, 0.0]
+        if self._gusty:
+            n0, n1, n2 = self._take3()
+            sn, se, sd = cfg.gust_std_m_s
+            self.gust = [sn * n0, se * n1, sd * n2]  # stationary start
+        self.current: tuple[float, float, float] = self._total()
+
+    def _take3(self) -> tuple[float, float, float]:
+        i = self._i
+        if i + 3 > len(self._buf):
+            self._buf = self._rng.standard_normal(3 * self._block).tolist()
+            i = 0
+        self._i = i + 3
+        b = self._buf
+        return b[i], b[i + 1], b[i + 2]
+
+    def _total(self) -> tuple[float, float, float]:
+        sn, se, sd = self.cfg.steady_ned_m_s
+        g = self.gust
+        return (sn + g[0], se + g[1], sd + g[2])
+
+    def step(self) -> tuple[float, float, float]:
+        out = self.current
+        if self._gusty:
+            n0, n1, n2 = self._take3()
+            a = self._a
+            bn, be, bd = self._b
+            g = self.gust
+            g[0] = a * g[0] + bn * n0
+            g[1] = a * g[1] + be * n1
+            g[2] = a * g[2] + bd * n2
+            self.current = self._total()
+        return out
+
+
+# Validation of the navigation keys (the loader's RANGES; registered when the simulator's modules load).
+def _register_rules() -> None:
+    from asmc_link.common.config import RANGES, Rule
+
+    rules = [
+        Rule("aero.*", lambda v, c: v >= 0, "expected a number >= 0 (0: that drag term off)"),
+        Rule("disturbance.wind.gust_time_constant_s", lambda v, c: v > 0, "expected a time > 0"),
+    ]
+    have = {r.pattern for r in RANGES}
+    RANGES.extend(r for r in rules if r.pattern not in have)
+
+
+_register_rules()

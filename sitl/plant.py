@@ -14,6 +14,16 @@ Forces and torques (frames, rotor layout and the mixing of eq. (4) are those of 
 - linear translational drag in the body frame (drag_lin_n_s_m on body x, y; drag_lin_z_n_s_m on body z);
 - gravity, plus an external force (NED) and torque (body) held over the step.
 
+Free-flight aerodynamics (optional, `AeroParams`; off unless a `Plant` is given one, so the default flights
+stay bit-identical): the model of RotorPy (spencerfolk/rotorpy, rotorpy/vehicles/multirotor.py,
+`compute_body_wrench`), with the airspeed va = R^T (v - wind) in the body frame:
+- parasitic (body) drag, quadratic:      D = -|va| diag(c_Dx, c_Dy, c_Dz) va
+- rotor drag ("H force"), summed over the four rotors: H = -(w1 + w2 + w3 + w4) diag(k_d, k_d, k_z) va
+- the linear drag above, then on the airspeed too: -diag(c, c, cz) va.
+All act at the centre of mass (RotorPy puts H at the hubs; with four equal rotors the hub moments cancel, and
+the flapping moment and translational lift, k_flap = k_h = 0 in RotorPy's Crazyflie, are left out). The
+wind (NED, m/s) is held over the step like the external force (`sitl.disturbances.Wind`).
+
 Motors: w' = (w_cmd - w) / motor_tau_s with the command held over the step. That linear ODE is solved
 exactly, and RK4 of the rigid body evaluates the exact motor speeds at its stage times (t, t+h/2, t+h):
 same model, no integration error in the motors, four fewer RK4 states.
@@ -30,8 +40,9 @@ Ground (flat, altitude 0), applied after every RK4 substep:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import NamedTuple
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import Any, NamedTuple
 
 from asmc_link.common.geometry import euler_from_quat, ned_to_body, quat_from_euler
 from asmc_link.common.vehicle import VehicleParams
@@ -125,30 +136,141 @@ def motion_derivative(c: BodyCoeffs, vn: float, ve: float, vd: float, qw: float,
     )
 
 
-def rk4_body_step(c: BodyCoeffs, x: Sequence[float], h: float, k1: Sequence[float], u_mid: Sequence[float],
-                  u_end: Sequence[float], a_ext: Sequence[float]) -> list[float]:
+@dataclass(frozen=True)
+class AeroParams:
+    """Free-flight aerodynamics (the `aero` section of the configuration), RotorPy's form (module docstring).
+
+    Parasitic drag c_D in N / (m/s)^2 per body axis; rotor drag k_d (body x, y) and induced-inflow drag k_z
+    (body z) in N / (rad/s * m/s) = kg/rad, per rotor. All zero: no aerodynamics beyond the linear drag."""
+
+    drag_body_x_n_s2_m2: float = 0.0
+    drag_body_y_n_s2_m2: float = 0.0
+    drag_body_z_n_s2_m2: float = 0.0
+    rotor_drag_xy_kg_rad: float = 0.0
+    rotor_drag_z_kg_rad: float = 0.0
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None) -> AeroParams:
+        d = dict(d or {})
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(d) - set(names))
+        if unknown:
+            raise ValueError(f"aero.{unknown[0]}: unknown key, expected one of {', '.join(names)}")
+        out = {}
+        for n in names:
+            v = d.get(n, 0.0)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v >= 0.0 and math.isfinite(v)):
+                raise ValueError(f"aero.{n}: expected a finite number >= 0, got {v!r}")
+            out[n] = float(v)
+        return cls(**out)
+
+    @property
+    def is_zero(self) -> bool:
+        return not any(getattr(self, f.name) for f in fields(self))
+
+
+class AeroCoeffs(NamedTuple):
+    """`AeroParams` and the linear drag, divided by the mass (per-step constants of the aero derivative)."""
+
+    lin_xy_s: float  # drag_lin / m, 1/s
+    lin_z_s: float  # drag_lin_z / m, 1/s
+    cdx_m: float  # c_Dx / m, 1/m
+    cdy_m: float
+    cdz_m: float
+    kd: float  # k_d / m, s/rad ... times rad/s gives 1/s
+    kz: float
+
+
+def aero_coeffs(p: VehicleParams, a: AeroParams) -> AeroCoeffs:
+    m = p.mass_kg
+    return AeroCoeffs(p.drag_lin_n_s_m / m, p.drag_lin_z_n_s_m / m, a.drag_body_x_n_s2_m2 / m,
+                      a.drag_body_y_n_s2_m2 / m, a.drag_body_z_n_s2_m2 / m, a.rotor_drag_xy_kg_rad / m,
+                      a.rotor_drag_z_kg_rad / m)
+
+
+def rotor_inputs_aero(rc: RotorCoeffs, w1: float, w2: float, w3: float, w4: float, ext_x: float, ext_y: float,
+                      ext_z: float) -> tuple[float, float, float, float, float, float, float]:
+    """`rotor_inputs` plus the sum of the rotor speeds (rad/s) that scales the rotor drag."""
+    return (*rotor_inputs(rc, w1, w2, w3, w4, ext_x, ext_y, ext_z), w1 + w2 + w3 + w4)
+
+
+def body_drag_accel(ac: AeroCoeffs, qw: float, qx: float, qy: float, qz: float, van: float, vae: float,
+                    vad: float, wsum: float) -> tuple[float, float, float]:
+    """Drag / m in NED (m/s^2) for the NED airspeed va (module docstring): R diag(k_i) R^T va with
+    k_i = lin_i + c_Di |va| + k_i sum(w)."""
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r01 = 2.0 * (qx * qy - qw * qz)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r20 = 2.0 * (qx * qz - qw * qy)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    bx = r00 * van + r10 * vae + r20 * vad
+    by = r01 * van + r11 * vae + r21 * vad
+    bz = r02 * van + r12 * vae + r22 * vad
+    speed = math.sqrt(van * van + vae * vae + vad * vad)
+    rotor = ac.kd * wsum
+    fx = -(ac.lin_xy_s + ac.cdx_m * speed + rotor) * bx
+    fy = -(ac.lin_xy_s + ac.cdy_m * speed + rotor) * by
+    fz = -(ac.lin_z_s + ac.cdz_m * speed + ac.kz * wsum) * bz
+    return (r00 * fx + r01 * fy + r02 * fz, r10 * fx + r11 * fy + r12 * fz, r20 * fx + r21 * fy + r22 * fz)
+
+
+def motion_derivative_aero(c: tuple, vn: float, ve: float, vd: float, qw: float, qx: float, qy: float,
+                           qz: float, p: float, q: float, r: float, a_thrust: float, ax: float, ay: float,
+                           az: float, gwx: float, gwy: float, wsum: float, an: float, ae: float,
+                           ad: float) -> tuple:
+    """`motion_derivative` with the free-flight drag: c = (BodyCoeffs, AeroCoeffs, wind n, e, d m/s);
+    the linear drag of BodyCoeffs is replaced by the one on the airspeed in AeroCoeffs."""
+    bc, ac, wn, we, wd = c
+    _, _, ex, ey, ez, kx, ky, kz = bc
+    dn, de, dd = body_drag_accel(ac, qw, qx, qy, qz, vn - wn, ve - we, vd - wd, wsum)
+    b3n = 2.0 * (qx * qz + qw * qy)
+    b3e = 2.0 * (qy * qz - qw * qx)
+    b3d = 1.0 - 2.0 * (qx * qx + qy * qy)
+    hp = 0.5 * p
+    hq = 0.5 * q
+    hr = 0.5 * r
+    return (
+        dn - a_thrust * b3n + an,
+        de - a_thrust * b3e + ae,
+        dd - a_thrust * b3d + ad,
+        -qx * hp - qy * hq - qz * hr,
+        qw * hp + qy * hr - qz * hq,
+        qw * hq + qz * hp - qx * hr,
+        qw * hr + qx * hq - qy * hp,
+        ex * q * r - gwx * q - kx * p * abs(p) + ax,
+        ey * r * p + gwy * p - ky * q * abs(q) + ay,
+        ez * p * q - kz * r * abs(r) + az,
+    )
+
+
+def rk4_body_step(c: Any, x: Sequence[float], h: float, k1: Sequence[float], u_mid: Sequence[float],
+                  u_end: Sequence[float], a_ext: Sequence[float], f: Callable[..., tuple] = motion_derivative
+                  ) -> list[float]:
     """One classical RK4 step of state[0:13] over h; returns the 13 new values (quaternion not normalised).
     k1 = motion_derivative at x (the caller needs it for the ground test); u_mid, u_end: `rotor_inputs` at
-    t + h/2 and t + h; a_ext: external force / m + gravity, NED. Written out in scalars: no stage lists."""
-    f = motion_derivative
+    t + h/2 and t + h; a_ext: external force / m + gravity, NED. Written out in scalars: no stage lists.
+    f: the derivative (`motion_derivative`, or `motion_derivative_aero` with c = `aero_coeffs_with_wind` and
+    u from `rotor_inputs_aero`)."""
     an, ae, ad = a_ext
     hh = 0.5 * h
     pn, pe, pd, vn, ve, vd, qw, qx, qy, qz, p, q, r = x[:13]
     an1, ae1, ad1, dw1, dx1, dy1, dz1, dp1, dq1, dr1 = k1
-    th, ax, ay, az, gx, gy = u_mid
     vn2, ve2, vd2 = vn + hh * an1, ve + hh * ae1, vd + hh * ad1
     an2, ae2, ad2, dw2, dx2, dy2, dz2, dp2, dq2, dr2 = f(
         c, vn2, ve2, vd2, qw + hh * dw1, qx + hh * dx1, qy + hh * dy1, qz + hh * dz1,
-        p + hh * dp1, q + hh * dq1, r + hh * dr1, th, ax, ay, az, gx, gy, an, ae, ad)
+        p + hh * dp1, q + hh * dq1, r + hh * dr1, *u_mid, an, ae, ad)
     vn3, ve3, vd3 = vn + hh * an2, ve + hh * ae2, vd + hh * ad2
     an3, ae3, ad3, dw3, dx3, dy3, dz3, dp3, dq3, dr3 = f(
         c, vn3, ve3, vd3, qw + hh * dw2, qx + hh * dx2, qy + hh * dy2, qz + hh * dz2,
-        p + hh * dp2, q + hh * dq2, r + hh * dr2, th, ax, ay, az, gx, gy, an, ae, ad)
-    th, ax, ay, az, gx, gy = u_end
+        p + hh * dp2, q + hh * dq2, r + hh * dr2, *u_mid, an, ae, ad)
     vn4, ve4, vd4 = vn + h * an3, ve + h * ae3, vd + h * ad3
     an4, ae4, ad4, dw4, dx4, dy4, dz4, dp4, dq4, dr4 = f(
         c, vn4, ve4, vd4, qw + h * dw3, qx + h * dx3, qy + h * dy3, qz + h * dz3,
-        p + h * dp3, q + h * dq3, r + h * dr3, th, ax, ay, az, gx, gy, an, ae, ad)
+        p + h * dp3, q + h * dq3, r + h * dr3, *u_end, an, ae, ad)
     h6 = h / 6.0
     return [
         pn + h6 * (vn + 2.0 * (vn2 + vn3) + vn4),
@@ -178,14 +300,20 @@ def external_accels(p: VehicleParams, force_ned_n: Sequence[float], torque_body_
 
 
 def derivative(params: VehicleParams, state: Sequence[float], w_cmd_rad_s: Sequence[float],
-               force_ned_n: Sequence[float] = ZERO3, torque_body_n_m: Sequence[float] = ZERO3) -> list[float]:
+               force_ned_n: Sequence[float] = ZERO3, torque_body_n_m: Sequence[float] = ZERO3,
+               aero: AeroParams | None = None, wind_ned_m_s: Sequence[float] = ZERO3) -> list[float]:
     """d/dt of the full 17-float state in free flight (the reference form, for tests; `Plant` uses the same
-    pieces, with the motors solved exactly)."""
+    pieces, with the motors solved exactly). aero: the free-flight drag on the airspeed v - wind."""
     a_ext, alpha_ext = external_accels(params, force_ned_n, torque_body_n_m)
     w1, w2, w3, w4 = state[13:17]
-    u = rotor_inputs(rotor_coeffs(params), w1, w2, w3, w4, *alpha_ext)
     vn, ve, vd, qw, qx, qy, qz, p, q, r = state[3:13]
-    d = motion_derivative(body_coeffs(params), vn, ve, vd, qw, qx, qy, qz, p, q, r, *u, *a_ext)
+    if aero is None:
+        u = rotor_inputs(rotor_coeffs(params), w1, w2, w3, w4, *alpha_ext)
+        d = motion_derivative(body_coeffs(params), vn, ve, vd, qw, qx, qy, qz, p, q, r, *u, *a_ext)
+    else:
+        u7 = rotor_inputs_aero(rotor_coeffs(params), w1, w2, w3, w4, *alpha_ext)
+        c = (body_coeffs(params), aero_coeffs(params, aero), *wind_ned_m_s)
+        d = motion_derivative_aero(c, vn, ve, vd, qw, qx, qy, qz, p, q, r, *u7, *a_ext)
     tau = params.motor_tau_s
     motors = [(c - w) / tau if tau > 0.0 else 0.0 for c, w in zip(w_cmd_rad_s, state[13:17], strict=True)]
     return list(state[3:6]) + list(d) + motors
@@ -194,7 +322,9 @@ def derivative(params: VehicleParams, state: Sequence[float], w_cmd_rad_s: Seque
 class Plant:
     """One simulated vehicle: `step` advances dt_s with `substeps` RK4 substeps, the ground after each."""
 
-    def __init__(self, params: VehicleParams, dt_s: float, substeps: int = 2):
+    def __init__(self, params: VehicleParams, dt_s: float, substeps: int = 2, aero: AeroParams | None = None):
+        """aero: None (the default) integrates the original model, bit for bit; an `AeroParams`, even all
+        zeros, integrates the free-flight drag on the airspeed (the wind of `step` counts only then)."""
         if dt_s <= 0.0 or substeps < 1:
             raise ValueError(f"Plant needs dt_s > 0 and substeps >= 1, got dt_s={dt_s}, substeps={substeps}")
         self.params = params
@@ -202,6 +332,9 @@ class Plant:
         self.substeps = int(substeps)
         self._bc = body_coeffs(params)
         self._rc = rotor_coeffs(params)
+        self.aero = aero
+        self._ac = aero_coeffs(params, aero) if aero is not None else None
+        self.wind_ned_m_s: tuple[float, float, float] = ZERO3  # held over the last step (aero only)
         self._h = dt_s / self.substeps
         tau = params.motor_tau_s
         # exact first-order motor response over half and whole substeps (tau <= 0: instantaneous)
@@ -242,9 +375,9 @@ class Plant:
         return euler_from_quat(*self.state[6:10])
 
     def step(self, w_cmd_rad_s: Sequence[float], force_ned_n: Sequence[float] = ZERO3,
-             torque_body_n_m: Sequence[float] = ZERO3) -> None:
+             torque_body_n_m: Sequence[float] = ZERO3, wind_ned_m_s: Sequence[float] = ZERO3) -> None:
         """Advance dt_s. Motor command held over the step, clipped to [w_min, w_max] (exactly 0 = stopped:
-        target 0); external NED force and body torque held too."""
+        target 0); external NED force, body torque and (with aero) the wind held too."""
         p = self.params
         lo = p.w_min_rad_s
         hi = p.w_max_rad_s
@@ -256,11 +389,17 @@ class Plant:
         a_ext, (ex, ey, ez) = external_accels(p, force_ned_n, torque_body_n_m)
         an, ae, ad = a_ext
         self._a_ext = a_ext
-        bc = self._bc
+        bc: Any = self._bc
         rc = self._rc
-        f = motion_derivative
+        f: Callable[..., tuple] = motion_derivative
         rk4 = rk4_body_step
-        inputs = rotor_inputs
+        inputs: Callable[..., tuple] = rotor_inputs
+        if self._ac is not None:
+            wn, we, wd = wind_ned_m_s
+            self.wind_ned_m_s = (wn, we, wd)
+            bc = (bc, self._ac, wn, we, wd)
+            f = motion_derivative_aero
+            inputs = rotor_inputs_aero
         h = self._h
         dh = self._decay_half
         df = self._decay_full
@@ -290,7 +429,7 @@ class Plant:
                 x[13], x[14], x[15], x[16] = w1, w2, w3, w4
             else:
                 resting = on_ground = False
-                x = rk4(bc, x, h, k1, inputs(rc, m1, m2, m3, m4, ex, ey, ez), u_end, a_ext)
+                x = rk4(bc, x, h, k1, inputs(rc, m1, m2, m3, m4, ex, ey, ez), u_end, a_ext, f)
                 qw, qx, qy, qz = x[6], x[7], x[8], x[9]
                 n = 1.0 / sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
                 x[6] = qw * n
@@ -318,6 +457,12 @@ class Plant:
         an, ae, ad = self._a_ext
         if self._resting:
             return ned_to_body(q, 0.0, 0.0, -self.params.g_m_s2)
+        if self._ac is not None:  # free-flight drag: (acceleration - gravity) from the derivative itself
+            w1, w2, w3, w4 = x[13], x[14], x[15], x[16]
+            u = rotor_inputs_aero(self._rc, w1, w2, w3, w4, 0.0, 0.0, 0.0)
+            d = motion_derivative_aero((bc, self._ac, *self.wind_ned_m_s), x[3], x[4], x[5], *q, x[10], x[11],
+                                       x[12], *u, an, ae, ad)
+            return ned_to_body(q, d[0], d[1], d[2] - self.params.g_m_s2)
         dxy = bc.drag_xy_s
         vn, ve, vd = x[3], x[4], x[5]
         bx, by, bz = ned_to_body(q, an - dxy * vn, ae - dxy * ve, ad - self.params.g_m_s2 - dxy * vd)

@@ -16,11 +16,11 @@ from asmc_link.common.geometry import ned_to_geodetic
 from asmc_link.common.mavio import mavlink as mavlink_consts
 from asmc_link.common.mavio import pack
 from asmc_link.common.protocol import BARO_BIT, MAG_BITS
-from sitl import disturbances, sensor_faults, sensors
+from sitl import disturbances, mocap, sensor_faults, sensors
 from sitl.clock import RealTimeClock
 from sitl.faults import hil_faults_from_config
 from sitl.link import SimLink
-from sitl.plant import Plant
+from sitl.plant import AeroParams, Plant
 
 ACC_GYRO_BITS = 0b111111
 BARO_FIELDS = BARO_BIT | (1 << 11) | (1 << 12)  # abs pressure, pressure altitude, temperature
@@ -65,7 +65,21 @@ class Simulator:
         self.home = (float(home["latitude_deg"]), float(home["longitude_deg"]), float(home["altitude_amsl_m"]))
         self.dt_s = 1.0 / self.rate_hz
         self.step_us = int(round(1e6 / self.rate_hz))
-        self.plant = Plant(self.params, self.dt_s, int(run["physics_rate_multiple"]))
+        # navigation (issue #10): free-flight aerodynamics, wind and motion capture, all off by default (then
+        # the plant is the original model and no random stream changes). Their seeds: children 5 and 6 of
+        # run.seed's SeedSequence (the sensors below use children 0..4).
+        aero = AeroParams.from_dict(cfg.get("aero"))
+        wind_cfg = disturbances.WindConfig.from_dict(cfg["disturbance"].get("wind"))
+        mocap_cfg = mocap.MocapConfig.from_dict(cfg["sensors"].get("mocap"))
+        nav_seeds = np.random.SeedSequence(int(run["seed"])).spawn(7)[5:]
+        self.wind = (disturbances.Wind(wind_cfg, np.random.default_rng(nav_seeds[0]), self.dt_s)
+                     if wind_cfg.enabled else None)
+        self.mocap = (mocap.Mocap(mocap_cfg, np.random.default_rng(nav_seeds[1]), self.rate_hz)
+                      if mocap_cfg.enabled else None)
+        self.mocap_sample: mocap.MocapSample | None = None  # delivered at the current step (sample())
+        self.last_mocap: mocap.MocapSample | None = None  # the newest delivered
+        self.plant = Plant(self.params, self.dt_s, int(run["physics_rate_multiple"]),
+                           aero=aero if (not aero.is_zero or self.wind is not None) else None)
         init = cfg["scenario"]["initial"]
         self.plant.reset(altitude_m=init["altitude_m"], roll_rad=init["roll_rad"],
                          pitch_rad=init["pitch_rad"], yaw_rad=init["yaw_rad"])
@@ -102,6 +116,10 @@ class Simulator:
         baro = self.baro.sample(plant) if k % self.baro_every == 0 else None
         imu = self.imu.sample(plant)
         flow = self.flow.sample(plant) if k % self.flow_every == 0 else None
+        if self.mocap is not None:  # not in the datagram: kept for the caller
+            self.mocap_sample = m = self.mocap.sample(plant.state, k * self.dt_s)
+            if m is not None:
+                self.last_mocap = m
         s = SensorSample(k * self.step_us, imu, self.mag.sample(plant), baro, sonar, k % self.truth_every == 0,
                          flow)
         return s if self.sensor_faults is None else self.sensor_faults.apply(k, s)
@@ -161,7 +179,10 @@ class Simulator:
         else:
             w_cmd = (0.0, 0.0, 0.0, 0.0)
         force, torque = self.disturbance.at(self.k * self.dt_s, self.plant)
-        self.plant.step(w_cmd, force, torque)
+        if self.wind is None:
+            self.plant.step(w_cmd, force, torque)
+        else:
+            self.plant.step(w_cmd, force, torque, self.wind.step())
         self.k += 1
         self.last_dist = (force, torque)
         return w_cmd

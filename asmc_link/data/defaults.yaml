@@ -70,6 +70,24 @@ disturbance:
     psi:   {amplitude: 0.0, omega_rad_s: 0.5, phase_rad: 0.0}
   # Force/torque events: {t_s, duration_s, force_up_n, force_ned_n: [n, e, d], torque_body_n_m: [x, y, z]}
   events: []
+  # --- navigation (issue #10): wind through the airspeed (sitl/disturbances.py Wind); acts only with the aero
+  # model on (aero section or enabled here). Gusts: first-order Gauss-Markov (Dryden to first order), seeded
+  # from run.seed. Off by default: the default flights are unchanged bit for bit.
+  wind:
+    enabled: false
+    steady_ned_m_s: [0.0, 0.0, 0.0]   # mean wind, the air's velocity over the ground (NED)
+    gust_std_m_s: [0.0, 0.0, 0.0]     # stationary std of the gusts per NED axis
+    gust_time_constant_s: 1.0         # L / V of the Dryden filter
+
+# --- navigation (issue #10): free-flight aerodynamics of the plant (sitl/plant.py AeroParams, RotorPy's model):
+# body drag -|va| diag(c_D) va, rotor drag -sum(w) diag(k_d, k_d, k_z) va, va = body airspeed. All 0 = off (the
+# original model, bit for bit); the cited Mambo values are in scenarios/free-flight-hover.yaml.
+aero:
+  drag_body_x_n_s2_m2: 0.0
+  drag_body_y_n_s2_m2: 0.0
+  drag_body_z_n_s2_m2: 0.0
+  rotor_drag_xy_kg_rad: 0.0
+  rotor_drag_z_kg_rad: 0.0
 
 sensors:
   imu:
@@ -100,6 +118,15 @@ sensors:
     min_altitude_m: 0.1               # below: invalid (quality 0); also resting on the ground
     max_altitude_m: 4.0               # above: invalid (the flow is scaled with the sonar distance, valid to 4 m)
     quality: 255                      # reported when valid (invalid also beyond 60 deg of tilt)
+  # --- navigation (issue #10): motion capture (sitl/mocap.py), a pure sampler on the Simulator; not sent over
+  # the HIL link (yet). Position NED and attitude with white noise, latency in control steps, dropouts.
+  mocap:
+    enabled: false
+    rate_hz: 100.0                    # must divide the control rate (50, 100 at 200 Hz)
+    position_noise_m: 0.0005          # per axis, white (Vicon/OptiTrack class: sub-millimetre)
+    attitude_noise_rad: 0.002         # per Euler angle, white
+    latency_steps: 2                  # control steps between the capture and the sample's delivery
+    dropout_prob: 0.0                 # chance that a sample is lost
 
 estimator:
   attitude:
@@ -119,6 +146,13 @@ estimator:
     baro_noise_m: 0.2
     baro_bias_rw_m_s: 0.02
     gate_sigma: 4.0                   # innovation gate, in standard deviations
+  # --- navigation (issue #10): horizontal position KF per axis (onboard/estimation/position.py)
+  position:
+    accel_noise_m_s2: 0.5             # per-sample std of the horizontal acceleration used in the prediction
+    mocap_noise_m: 0.002              # mocap position
+    flow_noise_m_s: 0.1               # flow velocity (rate x height), per axis
+    mocap_timeout_s: 0.3              # position_ok (absolute) while a mocap sample was fused this recently
+    gate_sigma: 5.0                   # innovation gate, in standard deviations
 
 controller:
   type: asmc                # asmc | smc | fts | pid
@@ -184,6 +218,16 @@ controller:
       phi:   {k_outer: 2.4,  rate_max: 0.8,  kp: 27.0, ki: 11.0, kd: 0.1, i_max: 3.0,  d_lpf_hz: 30.0}
       theta: {k_outer: 2.4,  rate_max: 0.8,  kp: 27.0, ki: 11.0, kd: 0.1, i_max: 3.0,  d_lpf_hz: 30.0}
       psi:   {k_outer: 0.26, rate_max: 0.45, kp: 4.8,  ki: 0.1,  kd: 0.0, i_max: 0.09, d_lpf_hz: 20.0}
+  # --- navigation (issue #10): the horizontal outer loop (onboard/control/position.py): P on position ->
+  # velocity setpoint (max_speed), PI on velocity -> acceleration (max_accel, anti-windup) -> roll/pitch (max_tilt)
+  position:
+    kp_pos_1_s: 1.0           # position error -> velocity setpoint
+    max_speed_m_s: 1.0
+    kp_vel_1_s: 2.5           # velocity error -> acceleration setpoint
+    ki_vel_1_s2: 0.6
+    max_accel_m_s2: 3.0
+    max_tilt_rad: 0.35        # <= controller.limits.max_tilt_rad
+    yaw_rate_max_rad_s: 1.0   # yaw reference slews toward the setpoint's yaw at most this fast
 
 scenario:
   name: default
