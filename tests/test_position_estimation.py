@@ -119,3 +119,13 @@ def test_the_helpers_agree_with_the_frames():
     v = (0.7, -0.4, 0.15)
     bx, by, _ = ned_to_body(q, *v)
     assert flow_to_world(q, bx, by, v[2]) == pytest.approx(v[:2], abs=1e-12)
+
+
+def test_the_dcm_helpers_match_the_quaternion_ones():
+    from asmc_link.common.geometry import dcm_from_quat
+    from asmc_link.onboard.estimation.position import accel_from_dcm, flow_to_world_dcm
+
+    q = quat_from_euler(-0.2, 0.15, -2.0)
+    r = dcm_from_quat(*q)
+    assert accel_from_dcm(r, 0.3, -0.2, -9.5) == pytest.approx(accel_from_specific_force(q, 0.3, -0.2, -9.5))
+    assert flow_to_world_dcm(r, 0.4, 0.1, -0.2) == pytest.approx(flow_to_world(q, 0.4, 0.1, -0.2))

@@ -32,7 +32,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
 
-from asmc_link.common.geometry import wrap_pi
 from asmc_link.common.scenario import Reference
 
 __all__ = ["PositionGains", "PositionSetpoint", "VelocitySetpoint", "PositionControlState", "PositionController",
@@ -105,6 +104,8 @@ class PositionControlState(NamedTuple):
 
 
 _IDLE = PositionControlState(0.0, 0.0, 0.0, 0.0, False, False, 0.0, 0.0)
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
 
 
 class PositionController:
@@ -138,6 +139,15 @@ class PositionController:
         """Velocity mode (offboard velocity): the estimated velocity, yaw and the setpoint -> Reference."""
         return self._velocity_loop(sp.vn_m_s, sp.ve_m_s, vn_m_s, ve_m_s, psi_rad, sp.altitude_m, sp.vz_up_ff_m_s,
                                    sp.yaw_rad, dt_s)
+
+    @property
+    def last(self) -> PositionControlState:
+        """Diagnostics of the last tick (built on demand: nothing is allocated for them per tick)."""
+        return PositionControlState(*self._last, self.i_n, self.i_e)
+
+    @last.setter
+    def last(self, v: PositionControlState) -> None:
+        self._last = tuple(v[:6])
 
     def _velocity_loop(self, vn_sp: float, ve_sp: float, vn: float, ve: float, psi: float, alt: float,
                        vz_ff: float, yaw_sp: float, dt: float) -> Reference:
@@ -176,27 +186,25 @@ class PositionController:
         # acceleration -> roll, pitch at the current yaw (exact ZYX inversion at constant altitude)
         c = math.cos(psi)
         s = math.sin(psi)
-        ax = c * an + s * ae
-        ay = c * ae - s * an
         g = self.g
         tmax = gn.max_tilt_rad
-        theta = math.atan(-ax / g)
+        theta = math.atan(-(c * an + s * ae) / g)
         theta = tmax if theta > tmax else (-tmax if theta < -tmax else theta)
-        phi = math.atan(ay * math.cos(theta) / g)
+        phi = math.atan((c * ae - s * an) * math.cos(theta) / g)
         phi = tmax if phi > tmax else (-tmax if phi < -tmax else phi)
-        # yaw slew toward the setpoint
+        # yaw slew toward the setpoint, the short way round (wrap_pi inlined)
         pr = self.psi_ref
         if pr is None:
             pr = psi
         step_max = gn.yaw_rate_max_rad_s * dt
-        d = wrap_pi(yaw_sp - pr)
+        d = (yaw_sp - pr + _PI) % _TWO_PI - _PI
         if d > step_max:
             d = step_max
         elif d < -step_max:
             d = -step_max
-        pr = wrap_pi(pr + d)
+        pr = (pr + d + _PI) % _TWO_PI - _PI
         self.psi_ref = pr
-        self.last = PositionControlState(vn_sp, ve_sp, an, ae, speed_limited, accel_limited, self.i_n, self.i_e)
+        self._last = (vn_sp, ve_sp, an, ae, speed_limited, accel_limited)
         return Reference((alt, vz_ff, 0.0), (phi, 0.0, 0.0), (theta, 0.0, 0.0), (pr, d / dt if dt > 0 else 0.0, 0.0))
 
 

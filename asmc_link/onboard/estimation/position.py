@@ -29,7 +29,7 @@ from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
 
 __all__ = ["PositionConfig", "PositionEstimate", "PositionEstimator", "accel_from_specific_force",
-           "accel_from_tilt", "flow_to_world"]
+           "accel_from_dcm", "accel_from_tilt", "flow_to_world", "flow_to_world_dcm"]
 
 
 @dataclass(frozen=True)
@@ -74,6 +74,21 @@ def accel_from_specific_force(q: Sequence[float], fx: float, fy: float, fz: floa
     an = (1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * ((qx * qy - qw * qz) * fy + (qx * qz + qw * qy) * fz)
     ae = 2.0 * ((qx * qy + qw * qz) * fx + (qy * qz - qw * qx) * fz) + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy
     return an, ae
+
+
+def accel_from_dcm(R: Sequence[float], fx: float, fy: float, fz: float) -> tuple[float, float]:
+    """`accel_from_specific_force` with the row-major rotation matrix body -> NED (the attitude filter's R):
+    the first two rows of R f."""
+    return R[0] * fx + R[1] * fy + R[2] * fz, R[3] * fx + R[4] * fy + R[5] * fz
+
+
+def flow_to_world_dcm(R: Sequence[float], vx_body: float, vy_body: float, vd_m_s: float) -> tuple[float, float]:
+    """`flow_to_world` with the row-major rotation matrix body -> NED (the attitude filter's R)."""
+    r00, r01, r10, r11 = R[0], R[1], R[3], R[4]
+    bx = vx_body - R[6] * vd_m_s
+    by = vy_body - R[7] * vd_m_s
+    det = r00 * r11 - r10 * r01
+    return (r11 * bx - r10 * by) / det, (r00 * by - r01 * bx) / det
 
 
 def accel_from_tilt(phi: float, theta: float, psi: float, g: float = 9.81) -> tuple[float, float]:
