@@ -101,3 +101,14 @@ def test_drift_on_flow_alone():
     print(f"flow-only: true drift from the start point {drift[-1] * 100:.1f} cm after 30 s (max "
           f"{max(drift) * 100:.1f} cm); estimate error {est_err[-1] * 100:.1f} cm")
     assert max(drift) < 0.5
+
+
+def test_holds_position_in_a_breeze_with_mocap():
+    rows = fly(["sensors.mocap.enabled=true", "disturbance.wind.enabled=true",
+                "disturbance.wind.steady_ned_m_s=[0.5, 0.0, 0.0]", "disturbance.wind.gust_std_m_s=[0.2, 0.2, 0.05]"],
+               20.0)
+    hold = [r for r in rows if r[0] > 4.0]
+    err = [math.hypot(n, e) for _, n, e, _, _ in hold]
+    rms = math.sqrt(sum(x * x for x in err) / len(err))
+    print(f"mocap hold in 0.5 m/s wind, 0.2 m/s gusts: rms {rms * 100:.2f} cm, max {max(err) * 100:.2f} cm")
+    assert max(err) < 0.15
