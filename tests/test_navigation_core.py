@@ -52,6 +52,9 @@ def test_terminal_speed_at_constant_tilt_matches_the_model_and_is_a_few_m_s(mamb
     assert vn == pytest.approx(v, rel=1e-6)
     assert abs(ve) < 1e-9 and abs(vd) < 1e-6
     assert plant.euler()[1] == pytest.approx(-0.3, abs=1e-9)  # four equal rotors: no drag moment
+    # unaccelerated: the accelerometer reads gravity's reaction only, thrust and drag included
+    q = plant.state[6:10]
+    assert plant.specific_force_body() == pytest.approx(ned_to_body(q, 0.0, 0.0, -p.g_m_s2), abs=1e-6)
 
 
 def test_without_aero_the_same_tilt_runs_away(mambo):
