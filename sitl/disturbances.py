@@ -232,18 +232,3 @@ class Wind:
             g[2] = a * g[2] + bd * n2
             self.current = self._total()
         return out
-
-
-# Validation of the navigation keys (the loader's RANGES; registered when the simulator's modules load).
-def _register_rules() -> None:
-    from asmc_link.common.config import RANGES, Rule
-
-    rules = [
-        Rule("aero.*", lambda v, c: v >= 0, "expected a number >= 0 (0: that drag term off)"),
-        Rule("disturbance.wind.gust_time_constant_s", lambda v, c: v > 0, "expected a time > 0"),
-    ]
-    have = {r.pattern for r in RANGES}
-    RANGES.extend(r for r in rules if r.pattern not in have)
-
-
-_register_rules()

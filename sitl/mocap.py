@@ -19,7 +19,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-from asmc_link.common.config import RANGES, Rule
 from asmc_link.common.geometry import euler_from_quat, quat_from_euler
 
 _BLOCK = 1024
@@ -120,25 +119,3 @@ class Mocap:
             self.delivered += 1
             return q.popleft()[1]
         return None
-
-
-# Validation of sensors.mocap (the loader's RANGES; registered when the simulator's modules load).
-RULES = [
-    Rule("sensors.mocap.rate_hz",
-         lambda v, c: v > 0 and abs(c.get("run.control_rate_hz") / v - round(c.get("run.control_rate_hz") / v))
-         <= 1e-9 * c.get("run.control_rate_hz") / v and round(c.get("run.control_rate_hz") / v) >= 1,
-         lambda c: f"expected a rate > 0 that divides run.control_rate_hz = {c.get('run.control_rate_hz')!r}"),
-    Rule("sensors.mocap.position_noise_m", lambda v, c: v >= 0, "expected a number >= 0"),
-    Rule("sensors.mocap.attitude_noise_rad", lambda v, c: v >= 0, "expected a number >= 0"),
-    Rule("sensors.mocap.latency_steps", lambda v, c: 0 <= v <= 100, "expected an integer in 0..100 (control steps)"),
-    Rule("sensors.mocap.dropout_prob", lambda v, c: 0.0 <= v <= 1.0, "expected a probability in [0, 1]"),
-]
-
-
-def register_rules(rules: Sequence[Rule]) -> None:
-    """Add rules to the loader's range table once (by pattern)."""
-    have = {r.pattern for r in RANGES}
-    RANGES.extend(r for r in rules if r.pattern not in have)
-
-
-register_rules(RULES)

@@ -103,9 +103,27 @@ class Event(_S, frozen=True, forbid_unknown_fields=True):
     torque_body_n_m: tuple[float, float, float]
 
 
+class Wind(_S, frozen=True, forbid_unknown_fields=True):
+    enabled: bool
+    steady_ned_m_s: tuple[float, float, float]
+    gust_std_m_s: tuple[float, float, float]
+    gust_time_constant_s: float
+
+
 class Disturbance(_S, frozen=True, forbid_unknown_fields=True):
     channels: DisturbanceChannels
     events: tuple[Event, ...]
+    wind: Wind
+
+
+class Aero(_S, frozen=True, forbid_unknown_fields=True):
+    """aero: the free-flight drag of the plant (all 0: off)."""
+
+    drag_body_x_n_s2_m2: float
+    drag_body_y_n_s2_m2: float
+    drag_body_z_n_s2_m2: float
+    rotor_drag_xy_kg_rad: float
+    rotor_drag_z_kg_rad: float
 
 
 # ---- sensors, estimator -------------------------------------------------------------------------------------
@@ -148,12 +166,22 @@ class Flow(_S, frozen=True, forbid_unknown_fields=True):
     quality: int
 
 
+class Mocap(_S, frozen=True, forbid_unknown_fields=True):
+    enabled: bool
+    rate_hz: float
+    position_noise_m: float
+    attitude_noise_rad: float
+    latency_steps: int
+    dropout_prob: float
+
+
 class Sensors(_S, frozen=True, forbid_unknown_fields=True):
     imu: Imu
     mag: Mag
     sonar: Sonar
     baro: Baro
     flow: Flow
+    mocap: Mocap
 
 
 class AttitudeEstimator(_S, frozen=True, forbid_unknown_fields=True):
@@ -177,9 +205,18 @@ class AltitudeEstimator(_S, frozen=True, forbid_unknown_fields=True):
     gate_sigma: float
 
 
+class PositionEstimator(_S, frozen=True, forbid_unknown_fields=True):
+    accel_noise_m_s2: float
+    mocap_noise_m: float
+    flow_noise_m_s: float
+    mocap_timeout_s: float
+    gate_sigma: float
+
+
 class Estimator(_S, frozen=True, forbid_unknown_fields=True):
     attitude: AttitudeEstimator
     altitude: AltitudeEstimator
+    position: PositionEstimator
 
 
 # ---- controller ---------------------------------------------------------------------------------------------
@@ -297,6 +334,18 @@ class Failsafe(_S, frozen=True, forbid_unknown_fields=True):
     fence_action: str
 
 
+class PositionLoop(_S, frozen=True, forbid_unknown_fields=True):
+    """controller.position: the horizontal outer loop (onboard/control/position.py)."""
+
+    kp_pos_1_s: float
+    max_speed_m_s: float
+    kp_vel_1_s: float
+    ki_vel_1_s2: float
+    max_accel_m_s2: float
+    max_tilt_rad: float
+    yaw_rate_max_rad_s: float
+
+
 class Controller(msgspec.Struct, frozen=True):
     """controller: type, saturation, the four built-in controllers' sections, limits and failsafe (a section of
     a controller registered later is left out of the typed view: read it from the dict)."""
@@ -309,6 +358,7 @@ class Controller(msgspec.Struct, frozen=True):
     pid: PID
     limits: Limits
     failsafe: Failsafe
+    position: PositionLoop
 
 
 # ---- scenario, links, zenoh, run, faults --------------------------------------------------------------------
@@ -420,6 +470,7 @@ class Config(_S, frozen=True, forbid_unknown_fields=True):
     vehicle: Vehicle
     uncertainty: Uncertainty
     disturbance: Disturbance
+    aero: Aero
     sensors: Sensors
     estimator: Estimator
     controller: Controller

@@ -34,8 +34,7 @@ from typing import Any, NamedTuple
 
 from asmc_link.common.scenario import Reference
 
-__all__ = ["PositionGains", "PositionSetpoint", "VelocitySetpoint", "PositionControlState", "PositionController",
-           "RULES"]
+__all__ = ["PositionGains", "PositionSetpoint", "VelocitySetpoint", "PositionControlState", "PositionController"]
 
 
 @dataclass(frozen=True)
@@ -206,33 +205,3 @@ class PositionController:
         self.psi_ref = pr
         self._last = (vn_sp, ve_sp, an, ae, speed_limited, accel_limited)
         return Reference((alt, vz_ff, 0.0), (phi, 0.0, 0.0), (theta, 0.0, 0.0), (pr, d / dt if dt > 0 else 0.0, 0.0))
-
-
-def _rules() -> list[Any]:
-    from asmc_link.common.config import Rule
-
-    tilt = "expected an angle in (0, controller.limits.max_tilt_rad]"
-    return [
-        Rule("controller.position.kp_pos_1_s", lambda v, c: v >= 0, "expected a number >= 0"),
-        Rule("controller.position.kp_vel_1_s", lambda v, c: v >= 0, "expected a number >= 0"),
-        Rule("controller.position.ki_vel_1_s2", lambda v, c: v >= 0, "expected a number >= 0 (0: no integral)"),
-        Rule("controller.position.max_speed_m_s", lambda v, c: 0 < v <= 20, "expected a speed in (0, 20] m/s"),
-        Rule("controller.position.max_accel_m_s2", lambda v, c: 0 < v <= 20, "expected an acceleration in (0, 20]"),
-        Rule("controller.position.max_tilt_rad", lambda v, c: 0 < v <= c.get("controller.limits.max_tilt_rad"),
-             tilt),
-        Rule("controller.position.yaw_rate_max_rad_s", lambda v, c: v > 0, "expected a number > 0"),
-    ]
-
-
-RULES = _rules()
-
-
-def register_rules() -> None:
-    """Put the controller.position rules into the loader's range table (once)."""
-    from asmc_link.common.config import RANGES
-
-    have = {r.pattern for r in RANGES}
-    RANGES.extend(r for r in RULES if r.pattern not in have)
-
-
-register_rules()
