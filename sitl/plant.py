@@ -460,8 +460,8 @@ class Plant:
         if self._ac is not None:  # free-flight drag: (acceleration - gravity) from the derivative itself
             w1, w2, w3, w4 = x[13], x[14], x[15], x[16]
             u = rotor_inputs_aero(self._rc, w1, w2, w3, w4, 0.0, 0.0, 0.0)
-            d = motion_derivative_aero((bc, self._ac, *self.wind_ned_m_s), x[3], x[4], x[5], *q, x[10], x[11],
-                                       x[12], *u, an, ae, ad)
+            d = motion_derivative_aero((bc, self._ac, *self.wind_ned_m_s), x[3], x[4], x[5], x[6], x[7], x[8],
+                                       x[9], x[10], x[11], x[12], *u, an, ae, ad)
             return ned_to_body(q, d[0], d[1], d[2] - self.params.g_m_s2)
         dxy = bc.drag_xy_s
         vn, ve, vd = x[3], x[4], x[5]

@@ -142,11 +142,12 @@ class PositionController:
     @property
     def last(self) -> PositionControlState:
         """Diagnostics of the last tick (built on demand: nothing is allocated for them per tick)."""
-        return PositionControlState(*self._last, self.i_n, self.i_e)
+        vn_sp, ve_sp, an, ae, speed_limited, accel_limited = self._last
+        return PositionControlState(vn_sp, ve_sp, an, ae, speed_limited, accel_limited, self.i_n, self.i_e)
 
     @last.setter
     def last(self, v: PositionControlState) -> None:
-        self._last = tuple(v[:6])
+        self._last = (v[0], v[1], v[2], v[3], v[4], v[5])
 
     def _velocity_loop(self, vn_sp: float, ve_sp: float, vn: float, ve: float, psi: float, alt: float,
                        vz_ff: float, yaw_sp: float, dt: float) -> Reference:
