@@ -255,7 +255,8 @@ class ParamTable:
             err = s.problem()  # another value the change makes invalid (TKO_ALT outside the new fence)
             if err is not None:
                 path, what, value = err
-                raise ValueError(f"would make {self._name_of_key(path)} = {rules._g(value)} invalid: "
+                shown = rules._g(value) if isinstance(value, (int, float)) else repr(value)
+                raise ValueError(f"would make {self._name_of_key(path)} = {shown} invalid: "
                                  + what.replace("expected", "must be", 1))
         except ValueError:
             setattr(s, attr, old)
