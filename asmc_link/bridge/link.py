@@ -53,7 +53,7 @@ class VehicleLink:
         self.sock.settimeout(RECV_TIMEOUT_S)
         self.rx_mav = new_mav(0, 0)
         self.tx_mav = new_mav(int(cfg["zenoh"]["gcs_sysid"]), GCS_COMPID)
-        # MAVLink 2 signing (asmc_link/signing.py), as the controller does it: sign what we send, and accept
+        # MAVLink 2 signing (asmc_link/common/signing.py), as the controller does it: sign what we send, and accept
         # from the vehicle only frames signed with the key (or of links.signing_unsigned)
         key = key_from_config(cfg)
         self.tx_signing = Signing.from_config(self.tx_mav, cfg, key=key) if key else None

@@ -1,4 +1,4 @@
-"""`python -m asmc_link.bridge`: MAVLink <-> Zenoh for one or many vehicles (DESIGN.md section 4).
+"""`python -m asmc_link.bridge`: MAVLink <-> Zenoh for one or many vehicles (docs/architecture.md, section 5).
 
 Per vehicle (instance i, name ``mambo<i+1>`` unless configured) the bridge
 
@@ -25,7 +25,7 @@ command arrives; IN_PROGRESS extends the wait. The reply is JSON ``{"ok", "resul
 the command was sent. No ACK, an unknown command name or a bad payload is a ``reply_err`` with JSON
 ``{"error": "timeout" | "unknown_command" | "bad_request" | "no_link", "message": ...}``.
 
-Signing (asmc_link/signing.py, the controller's rules): with a key (``links.signing_key_file``, else the
+Signing (asmc_link/common/signing.py, the controller's rules): with a key (``links.signing_key_file``, else the
 environment variable named by ``links.signing_key_env``) every frame to the vehicle is signed, and a frame from
 it is taken only with a good signature, newer than the last of its stream (or a message of
 ``links.signing_unsigned``); the rest is dropped (``bad_frames``) and counted by cause in the status topic's

@@ -1,4 +1,4 @@
-"""Layered YAML configuration (DESIGN.md section 7).
+"""Layered YAML configuration (docs/architecture.md, section 7).
 
 Layers, later wins: packaged defaults (``asmc_link/data/defaults.yaml``) < scenario file < ``--config FILE``
 < ``--set key.path=value`` (each ``--set`` is its own layer, in command-line order).
@@ -533,7 +533,7 @@ def _check_passthrough(value: Any, default: Any, path: tuple[Any, ...], source: 
 
 
 def _check_signing_unsigned(value: Any, default: Any, path: tuple[Any, ...], source: str) -> list[str]:
-    """links.signing_unsigned: pymavlink message names, none of them a command (asmc_link/signing.py)."""
+    """links.signing_unsigned: pymavlink message names, none of them a command (asmc_link/common/signing.py)."""
     from asmc_link.common.signing import unsigned_list_problem  # (signing imports this module)
 
     names = _check_list(value, default, path, source)
@@ -719,7 +719,7 @@ def plant_params(cfg: dict[str, Any]) -> VehicleParams:
 
 
 def instance_ports(cfg: dict[str, Any]) -> dict[str, Any]:
-    """Identity and endpoints of this instance (DESIGN.md section 2)."""
+    """Identity and endpoints of this instance (docs/architecture.md, section 2)."""
     links = cfg["links"]
     i = int(links["instance"])
     return {

@@ -62,7 +62,7 @@ uncertainty:                # plant parameter = nominal * scale; the controller 
   kd_scale: 1.0
 
 disturbance:
-  # Added to the channel accelerations (PAPER_NOTES section 3): d = amplitude * sin(omega t + phase).
+  # Added to the channel accelerations (docs/paper.md, section 6): d = amplitude * sin(omega t + phase).
   # z in m/s^2 (up), phi/theta/psi in rad/s^2 about the body axes.
   channels:
     z:     {amplitude: 0.0, omega_rad_s: 1.0, phase_rad: 0.0}
@@ -248,7 +248,7 @@ links:
   hil_port: 4560            # + instance; the controller listens, the simulator sends
   gcs_port: 14550           # the controller sends here and answers whoever talks from there
   api_port: 14540           # + instance; the bridge listens
-  # MAVLink 2 signing (asmc_link/signing.py), the controller's GCS link and the bridge alike. The key: a file of
+  # MAVLink 2 signing (asmc_link/common/signing.py), the controller's GCS link and the bridge alike. The key: a file of
   # 64 hex digits, or a one-line passphrase whose SHA-256 is the key (MAVProxy's `signing setup`); "" = none.
   signing_key_file: ""
   signing_key_env: ASMC_SIGNING_KEY  # else this environment variable, same two forms ("" = never); the file wins
@@ -276,7 +276,7 @@ zenoh:
     verify_name: true       # the router's certificate must name the host in the endpoint
   user: ""                  # user/password authentication: this process's user name (ACL username)
   password_file: ""         # first line = the password; empty: the ASMC_ZENOH_PASSWORD environment variable
-  # The bridge (asmc_link/bridge.py). Topic rates are per vehicle, on vehicle time, with a wall-clock cap.
+  # The bridge (asmc_link/bridge/). Topic rates are per vehicle, on vehicle time, with a wall-clock cap.
   state_rates_hz:           # publish rate of each asmc/<vehicle>/state/<topic>; 0 = every sample
     attitude: 50.0
     altitude: 50.0

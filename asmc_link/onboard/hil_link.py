@@ -1,4 +1,4 @@
-"""Controller side of the HIL link (PX4 simulator convention, DESIGN.md section 3).
+"""Controller side of the HIL link (PX4 simulator convention, docs/architecture.md, section 3).
 
 The simulator sends, per step k, one datagram: optional DISTANCE_SENSOR, HIL_STATE_QUATERNION and OPTICAL_FLOW,
 then HIL_SENSOR whose `time_usec` is the step's simulated time. The controller answers each HIL_SENSOR with one

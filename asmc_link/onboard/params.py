@@ -1,4 +1,4 @@
-"""The vehicle's MAVLink parameters (DESIGN.md section 3, parameter protocol): every controller gain per channel,
+"""The vehicle's MAVLink parameters (docs/architecture.md, section 4): every controller gain per channel,
 plus the autopilot's limits and failsafe settings. All values are float32 (MAV_PARAM_TYPE_REAL32).
 
 Naming (at most 16 characters, the MAVLink param_id limit; upper case; index order is the order below):

@@ -1,4 +1,4 @@
-# Experiment scenario 02 of the paper (Section V-B, Figs. 24-26; PAPER_NOTES.md section 5), in the simulator:
+# Experiment scenario 02 of the paper (Section V-B, Figs. 24-26; docs/paper.md, section 6), in the simulator:
 # altitude steps z_d = 1.0, 0.5, 0.8 m from z_0 = 0, changing at about t = 15 s and 32 s. The paper reports
 # no overshoot and u_z inside its limits except short saturation at the steps.
 

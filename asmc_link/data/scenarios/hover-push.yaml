@@ -1,4 +1,4 @@
-# Experiment scenario 01 of the paper (Section V-B, Figs. 20-22; PAPER_NOTES.md section 5), in the simulator:
+# Experiment scenario 01 of the paper (Section V-B, Figs. 20-22; docs/paper.md, section 6), in the simulator:
 # climb to 1.1 m and hover; a vertical push of more than 20 % of the thrust at t = 20 s and t = 32 s.
 # The paper reports a drop of about 20 cm, recovery in about 4 s with a slight overshoot, and the adaptive
 # gain rising at the start and at each push, then decreasing.

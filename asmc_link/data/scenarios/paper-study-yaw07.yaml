@@ -1,4 +1,4 @@
-# The paper's simulation study, as printed: Sidi Brahim et al. 2023, Section V-A (PAPER_NOTES.md section 3).
+# The paper's simulation study, as printed: Sidi Brahim et al. 2023, Section V-A (docs/paper.md, section 6).
 # This variant keeps the paper's yaw disturbance 0.7 sin(0.5 t), which exceeds the yaw authority.
 
 vehicle:
@@ -18,7 +18,7 @@ disturbance:
     theta: {amplitude: 0.7, omega_rad_s: 0.5, phase_rad: 0.0}    # paper: 0.7 sin(0.5 t)
     # The paper says 0.7 sin(0.5 t) for yaw too, but the yaw authority is only
     # l/Iz * u_psi_max = 0.23 / 1e-4 * 1e-4 = 0.23 rad/s^2, and 0.15 rad/s^2 with the 1.5x plant inertia:
-    # no controller can reject 0.7 rad/s^2 (PAPER_NOTES section 4): expect yaw to drift with the disturbance.
+    # no controller can reject 0.7 rad/s^2 (docs/paper.md, section 7): expect yaw to drift with the disturbance.
     psi:   {amplitude: 0.7, omega_rad_s: 0.5, phase_rad: 0.0}    # paper, infeasible (see above)
   events: []
 

@@ -1,4 +1,4 @@
-# The paper's simulation study: Sidi Brahim et al. 2023, Section V-A (PAPER_NOTES.md section 3).
+# The paper's simulation study: Sidi Brahim et al. 2023, Section V-A (docs/paper.md, section 6).
 # What `asmc-gcs fly` flies with no scenario argument. Compare with paper-study-yaw07.yaml.
 
 vehicle:
@@ -18,7 +18,7 @@ disturbance:
     theta: {amplitude: 0.7, omega_rad_s: 0.5, phase_rad: 0.0}    # paper: 0.7 sin(0.5 t)
     # The paper says 0.7 sin(0.5 t) for yaw too, but the yaw authority is only
     # l/Iz * u_psi_max = 0.23 / 1e-4 * 1e-4 = 0.23 rad/s^2, and 0.15 rad/s^2 with the 1.5x plant inertia:
-    # no controller can reject 0.7 rad/s^2 (PAPER_NOTES section 4). 0.1 rad/s^2 is a feasible value that
+    # no controller can reject 0.7 rad/s^2 (docs/paper.md, section 7). 0.1 rad/s^2 is a feasible value that
     # leaves some authority for the yaw steps. paper-study-yaw07.yaml flies the paper's 0.7 to show the problem.
     psi:   {amplitude: 0.1, omega_rad_s: 0.5, phase_rad: 0.0}
   events: []

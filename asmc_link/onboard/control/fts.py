@@ -36,7 +36,7 @@ Units: s, z2 in the channel's rate units; rho in acceleration units (m/s^2 or ra
 Output: delta1 = delta2 = 0, s = the fast terminal surface, gain = rho used this tick.
 
 Gains (YAML controller.fts.channels.<ch>; [13]'s values are not known): chosen by a random search (about 900
-flights of paper-study in one process, `gcs/inprocess.py`, the last 400 on the real estimator) minimising
+flights of paper-study in one process, `gcs/session/inprocess.py`, the last 400 on the real estimator) minimising
 RMSE(z) + sum of the attitude RMSEs with no divergence and no ground contact, the same objective and a comparable effort
 as the 'pid' baseline. Fixed by hand: q = 0.6, r = 0.5, eps = 0.01, switching tanh. What the search
 settled on, and why it is plausible:

@@ -2,7 +2,7 @@
 
 The paper's small-angle model: body rates p, q, r are used as the Euler rates phi', theta', psi'. Friction is
 made odd as in the simulator (-kfa rate |rate| instead of -kfa rate^2) so that it always opposes the motion.
-b_i follow eq. (5) (PAPER_NOTES section 1 corrects the typos after eq. (6)): b_z = cos(theta)cos(phi)/m,
+b_i follow eq. (5) (docs/paper.md, sections 1 and 7: the typos after eq. (6)): b_z = cos(theta)cos(phi)/m,
 b_phi = arm/Ix, b_theta = arm/Iy, b_psi = yaw_arm/Iz.
 """
 

@@ -34,7 +34,7 @@ it uses the body rates as Euler rates (the paper's small-angle model) and the no
 Output: delta1 = delta2 = 0, s = 0, gain = 0.
 
 Gains (YAML controller.pid.channels.<ch>): chosen by a random search (about 570 flights of paper-study in one
-process, `gcs/inprocess.py`, the last 220 on the real estimator) minimising RMSE(z) + sum of the attitude
+process, `gcs/session/inprocess.py`, the last 220 on the real estimator) minimising RMSE(z) + sum of the attitude
 RMSEs with no divergence and no ground contact, the same objective and a comparable effort as the 'fts'
 baseline. It settled on what the actuator allows: k_outer * rate_max, the deceleration the outer loop asks
 for when it arrives, is about 1.9 rad/s^2 for phi/theta (2.6 available with the 1.5x inertia, minus the 0.7
