@@ -52,8 +52,8 @@ import time
 from conftest import SYSID, Gcs, ack_ok
 from pymavlink import mavutil
 
+from asmc_link.common.geometry import euler_from_any_quat
 from asmc_link.common.mavio import MAVLINK_MSG_ID_PROTOCOL_VERSION, register_protocol_version
-from asmc_link.onboard.gcs_link import quaternion_to_euler
 
 M = mavutil.mavlink
 COMP = 1  # MAV_COMP_ID_AUTOPILOT1: QGC's default component, from the first HEARTBEAT
@@ -133,7 +133,7 @@ def _check_consistent(gcs: Gcs, i: int, j: int, home_amsl: float) -> float:
     pairs = [(a, quats[a.time_boot_ms]) for a in gcs.collect("ATTITUDE", i, j) if a.time_boot_ms in quats]
     assert len(pairs) >= 10, "ATTITUDE and ATTITUDE_QUATERNION not sent together"
     for a, q in pairs:
-        e = quaternion_to_euler((q.q1, q.q2, q.q3, q.q4))
+        e = euler_from_any_quat((q.q1, q.q2, q.q3, q.q4))
         assert e is not None and abs(q.q1 ** 2 + q.q2 ** 2 + q.q3 ** 2 + q.q4 ** 2 - 1.0) < 1e-4
         for x, y in zip(e, (a.roll, a.pitch, a.yaw), strict=True):
             assert abs(math.remainder(x - y, 2 * math.pi)) < 1e-3, (e, a)

@@ -293,7 +293,7 @@ def test_mag_and_flow_dropouts_are_reported_and_a_short_gyro_freeze_is_flown_thr
         " {t_s: 6, duration_s: 0.5, sensor: gyro, kind: freeze}]"])
     events, worst = [], 0.0
     for sim, ap in _fly_in_process(cfg, 8.0):
-        events += [(round(sim.t_s, 3), e) for e in ap.events]
+        events += [(round(sim.t_s, 3), e.text) for e in ap.events]
         ap.events.clear()
         if sim.t_s > 2.5:
             worst = max(worst, abs(-sim.plant.state[2] - 0.5))

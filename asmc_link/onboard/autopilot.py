@@ -28,6 +28,9 @@ then nothing changes. The command methods themselves only act.
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 from asmc_link.common import config as cfgmod
 from asmc_link.common.protocol import FlightState
@@ -35,10 +38,13 @@ from asmc_link.common.scenario import ReferenceSchedule
 from asmc_link.onboard.control.base import ControlOutput, Estimate, Reference
 from asmc_link.onboard.control.factory import make_controller
 from asmc_link.onboard.estimation.estimator import Estimator
+from asmc_link.onboard.events import Event, critical, info, warning
+from asmc_link.onboard.failsafe import FenceFailsafe, GcsLossFailsafe
 from asmc_link.onboard.health import ALL as REPORT_ALL
 from asmc_link.onboard.health import BARO, FLOW, IMU, SONAR, SensorHealth
 from asmc_link.onboard.hil_link import SensorStep
 from asmc_link.onboard.mixer import Mixer
+from asmc_link.onboard.params import AutopilotSettings
 
 ON_GROUND = (FlightState.DISARMED, FlightState.ARMED)  # the estimator may assume altitude 0
 AIRBORNE = (FlightState.TAKEOFF, FlightState.FLYING, FlightState.MISSION, FlightState.LANDING,
@@ -74,8 +80,55 @@ QUIET_ALT_M = 0.15  # below this estimated altitude sonar and flow losses are ex
 REPORT_LOW = REPORT_ALL & ~((1 << SONAR) | (1 << FLOW))
 
 
+def _health_event(text: str) -> Event:
+    """health.SensorHealth's transitions are "<sensor> lost" (WARNING) or "<sensor> back" (INFO)."""
+    return warning(text) if text.endswith(" lost") else info(text)
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What the vehicle shows the outside (telemetry streams, logs): built at most once per tick and after a command,
+    read-only, so the GCS link never reaches into the autopilot's attributes."""
+
+    t_us: int  # vehicle time of the last sensor step (0 before the first)
+    state: FlightState
+    armed: bool
+    est: Estimate | None
+    ref: Reference
+    setpoint: tuple[float, float, float, float]  # altitude_m, roll, pitch, yaw
+    out: ControlOutput
+    motors_norm: tuple[float, float, float, float]
+    sensors_lost: tuple[bool, ...]  # per health.IMU .. health.FLOW
+    horizontal: tuple[float, float, float, float]  # x, y, vx, vy NED from the estimator where it has them, else 0
+
+    @property
+    def target(self) -> tuple[float, float, float, float, float]:
+        """(altitude, climb rate, roll, pitch, yaw) the controller is flying to: the reference in the air."""
+        if self.state in ON_GROUND:
+            a, r, p, y = self.setpoint
+            return a, 0.0, r, p, y
+        ref = self.ref
+        return ref.z[0], ref.z[1], ref.phi[0], ref.theta[0], ref.psi[0]
+
+
+def _horizontal(estimator) -> tuple[float, float, float, float]:
+    x = y = vx = vy = 0.0
+    try:
+        pos = getattr(estimator, "position_ned", None)
+        if pos is not None:
+            x, y = float(pos[0]), float(pos[1])
+        vel = getattr(estimator, "velocity_ned", None)
+        if vel is not None:
+            vx, vy = float(vel[0]), float(vel[1])
+    except Exception:  # noqa: BLE001 - an estimator without usable horizontal state
+        return 0.0, 0.0, 0.0, 0.0
+    if not all(math.isfinite(v) for v in (x, y, vx, vy)):
+        return 0.0, 0.0, 0.0, 0.0
+    return x, y, vx, vy
+
+
 class Autopilot:
-    def __init__(self, cfg: dict):
+    def __init__(self, cfg: dict, wall_clock: Callable[[], float] = time.monotonic):
         self.cfg = cfg
         self.nominal = cfgmod.vehicle_params(cfg)
         self.dt_s = 1.0 / float(cfg["run"]["control_rate_hz"])
@@ -99,7 +152,7 @@ class Autopilot:
         self._ramp_z = 0.0
         self._touchdown_s = 0.0
         self.setpoint = (0.0, 0.0, 0.0, 0.0)  # altitude_m, roll, pitch, yaw
-        self.events: list[str] = []  # status texts for the GCS link to send
+        self.events: list[Event] = []  # for the GCS link to send (STATUSTEXT), severity decided here
         self.known_landed = True  # False after a disarm in flight, until the estimate says landed
         self.autostart = bool(cfg["run"]["autostart"])
         limits = cfg.get("controller", {}).get("limits", {})
@@ -116,6 +169,62 @@ class Autopilot:
         self._open_loop = False  # IMU-loss landing: motors held at _w_open_loop
         n = self.nominal
         self._w_open_loop = math.sqrt(OPEN_LOOP_THRUST * n.mass_kg * n.g_m_s2 / (4.0 * n.kt_n_s2))
+        self._status: VehicleStatus | None = None
+        # controller.limits and controller.failsafe, live (the parameters change them): the vehicle's policy
+        self.settings = AutopilotSettings.from_config(cfg)
+        self.gcs_loss = GcsLossFailsafe(self.settings, wall_clock)
+        self.fence = FenceFailsafe(self.settings)
+
+    def apply_settings(self) -> None:
+        """The settings changed (PARAM_SET): rates and the sensor failsafe follow them."""
+        s = self.settings
+        self.climb_rate_m_s = s.climb_rate_m_s
+        self.descent_rate_m_s = s.descent_rate_m_s
+        self.set_sensor_failsafe(s.sensor_timeout_s, s.sensor_action)
+
+    # ---- what the outside sees ----------------------------------------------------------------------
+    def status(self) -> VehicleStatus:
+        """The read-only snapshot (VehicleStatus); rebuilt only after a tick or a command changed something."""
+        st = self._status
+        if st is None:
+            state = self.state
+            st = self._status = VehicleStatus(
+                self._last_us or 0, state, state != FlightState.DISARMED, self.est, self.ref, self.setpoint,
+                self.out, self.motors_norm, tuple(self.health.lost), _horizontal(self.estimator))
+        return st
+
+    def prearm_ok(self) -> bool:
+        """Armed, or arming would be allowed now (SYS_STATUS PREARM_CHECK). Not in the snapshot: asking it
+        latches `known_landed` (deny_arm), so it is asked exactly when SYS_STATUS is built, as before."""
+        return self.armed or self.deny_arm() is None
+
+    def take_events(self) -> list[Event]:
+        """The events since the last call, oldest first (the GCS link sends them as STATUSTEXT)."""
+        out = self.events
+        self.events = []
+        return out
+
+    # ---- the vehicle's failsafes on what the GCS link reports ---------------------------------------
+    def gcs_heartbeat(self, t_us: int) -> None:
+        """The GCS link heard a ground station's HEARTBEAT at vehicle time t_us."""
+        self.gcs_loss.heard(t_us)
+
+    def check_failsafes(self, t_us: int) -> list[Event]:
+        """After each control step (and its log row): GCS loss, then the altitude fence; the failsafe's own
+        STATUSTEXT first (returned, to be sent at once), the landing's events follow in `events`."""
+        out: list[Event] = []
+        trip = self.gcs_loss.check(t_us, self.state)
+        if trip is not None:
+            out.append(trip.event)
+            if trip.land:
+                self.land(failsafe=True)
+        est = self.est
+        trip = self.fence.check(self.state, est.z_m if est is not None else None)
+        if trip is not None:
+            out.append(trip.event)
+            if trip.land:
+                self.land(failsafe=True)
+        return out
 
     def set_sensor_failsafe(self, timeout_s: float, action: str) -> None:
         """FS_SNS_TIMEOUT / FS_SNS_ACTION changed (the GCS link's parameters)."""
@@ -184,18 +293,21 @@ class Autopilot:
 
     def arm(self) -> None:
         self.state = FlightState.ARMED
+        self._status = None
         self.controller.reset()
         self.health.restart(self.t_s)
         self._imu_fs = self._alt_fs = self._link_fs = self._open_loop = False
         self._motors_off_s = None
-        self.events.append("Armed")
+        self.gcs_loss.on_arm(self._last_us or 0)
+        self.events.append(info("Armed"))
 
     def disarm(self, landed: bool = False) -> None:
         """Motors off; `landed`: on touchdown (otherwise a disarm from a flying state was forced in flight)."""
         if self.state in AIRBORNE and not landed:
             self.known_landed = False
         self.state = FlightState.DISARMED
-        self.events.append("Disarmed")
+        self._status = None
+        self.events.append(info("Disarmed"))
 
     def takeoff(self, altitude_m: float) -> None:
         z = self.est.z_m if self.est else 0.0
@@ -204,7 +316,8 @@ class Autopilot:
         yaw = self.est.psi_rad if self.est else 0.0
         self.setpoint = (altitude_m, 0.0, 0.0, yaw)
         self.state = FlightState.TAKEOFF
-        self.events.append(f"Takeoff to {altitude_m:.2f} m")
+        self._status = None
+        self.events.append(info(f"Takeoff to {altitude_m:.2f} m"))
 
     def land(self, failsafe: bool = False) -> None:
         # the descent ramp starts where the vehicle is when that is above its reference (pushed up through a
@@ -213,10 +326,12 @@ class Autopilot:
         self._ramp_z = max(self.ref.z[0], est.z_m) if est is not None else self.ref.z[0]
         self._touchdown_s = 0.0
         self.state = FlightState.FAILSAFE if failsafe else FlightState.LANDING
-        self.events.append("Failsafe: landing" if failsafe else "Landing")
+        self._status = None
+        self.events.append(critical("Failsafe: landing") if failsafe else info("Landing"))
 
     def set_setpoint(self, altitude_m: float, roll_rad: float, pitch_rad: float, yaw_rad: float) -> None:
         self.setpoint = (altitude_m, roll_rad, pitch_rad, yaw_rad)
+        self._status = None
         if self.state in (FlightState.MISSION, FlightState.TAKEOFF):
             self.state = FlightState.FLYING
 
@@ -224,9 +339,10 @@ class Autopilot:
         """Hold the current reference (altitude and attitude) as the setpoint: TAKEOFF/MISSION -> FLYING."""
         r = self.ref
         self.setpoint = (r.z[0], r.phi[0], r.theta[0], r.psi[0])
+        self._status = None
         if self.state != FlightState.FLYING:
             self.state = FlightState.FLYING
-            self.events.append(f"Holding {r.z[0]:.2f} m")
+            self.events.append(info(f"Holding {r.z[0]:.2f} m"))
 
     def mission_start(self) -> None:
         self.mission_t0_s = self.t_s
@@ -234,7 +350,8 @@ class Autopilot:
         if self.state == FlightState.ARMED:
             self.controller.reset()
         self.state = FlightState.MISSION
-        self.events.append(f"Mission start: {self.cfg['scenario']['name']}")
+        self._status = None
+        self.events.append(info(f"Mission start: {self.cfg['scenario']['name']}"))
 
     # ---- the 200 Hz step ----------------------------------------------------------------------------
     @staticmethod
@@ -247,14 +364,14 @@ class Autopilot:
             tm = self.t_s - self.mission_t0_s
             if tm >= self.schedule.duration_s and not self.mission_done:
                 self.mission_done = True
-                self.events.append("Mission complete")
+                self.events.append(info("Mission complete"))
             return self.schedule.at(tm)
         sp = self.setpoint
         if st == FlightState.TAKEOFF:
             self._ramp_z = min(sp[0], self._ramp_z + self.climb_rate_m_s * self.dt_s)
             if self._ramp_z >= sp[0] and abs(self.est.z_m - sp[0]) < 0.05:
                 self.state = FlightState.FLYING
-                self.events.append("Takeoff complete")
+                self.events.append(info("Takeoff complete"))
             v = self.climb_rate_m_s if self._ramp_z < sp[0] else 0.0
             return Reference((self._ramp_z, v, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (sp[3], 0.0, 0.0))
         if st in (FlightState.LANDING, FlightState.FAILSAFE):
@@ -269,13 +386,13 @@ class Autopilot:
         if est is None:
             return
         if self._ramp_z <= LAND_FLOOR_M and est.z_m < LAND_FLOOR_MAX_ALT_M:
-            self.events.append("Landed")
+            self.events.append(info("Landed"))
             self.disarm(landed=True)
             return
         if est.z_m < TOUCHDOWN_ALT_M and abs(est.vz_m_s) < 0.2:
             self._touchdown_s += self.dt_s
             if self._touchdown_s >= TOUCHDOWN_HOLD_S:
-                self.events.append("Landed")
+                self.events.append(info("Landed"))
                 self.disarm(landed=True)
         else:
             self._touchdown_s = 0.0
@@ -319,14 +436,14 @@ class Autopilot:
             None if flow is None else att.flow_rejected + att.flow_invalid == f0,
             (REPORT_ALL if est.z_m >= QUIET_ALT_M else REPORT_LOW) if airborne else 0)
         if hev is not None:
-            self.events.extend(hev)
+            self.events.extend(_health_event(e) for e in hev)
         if airborne and (health.n_lost or self._motors_off_s is not None):
             lost = health.lost
             if (lost[IMU] and not self._imu_fs) or (lost[SONAR] and lost[BARO] and not self._alt_fs):
                 self._sensor_failsafe()
                 st = self.state
             elif self._motors_off_s is not None and t >= self._motors_off_s:
-                self.events.append("Failsafe: motors off")
+                self.events.append(critical("Failsafe: motors off"))
                 self.disarm()
                 st = self.state
         if self._open_loop and st in AIRBORNE:
@@ -356,6 +473,7 @@ class Autopilot:
         self._wbar = w[0] - w[1] + w[2] - w[3]
         inv = 1.0 / self._w_max
         self.motors_norm = (w[0] * inv, w[1] * inv, w[2] * inv, w[3] * inv)
+        self._status = None
         return self.motors_norm
 
     # ---- sensor-loss failsafe -----------------------------------------------------------------------
@@ -370,7 +488,7 @@ class Autopilot:
             self._alt_fs = True
             what = "Altitude sensors lost"
         if self.sensor_action == "cut":
-            self.events.append(f"{what}: failsafe cut")
+            self.events.append(critical(f"{what}: failsafe cut"))
             self.disarm()
             return
         est = self.est
@@ -382,9 +500,9 @@ class Autopilot:
             self._open_loop = True
             self._motors_off_s = self.t_s + max(0.0, fall_s) + OPEN_LOOP_SETTLE_S
             self.state = FlightState.FAILSAFE
-            self.events.append(f"{what}: failsafe land, open loop {self._motors_off_s - self.t_s:.1f} s")
+            self.events.append(critical(f"{what}: failsafe land, open loop {self._motors_off_s - self.t_s:.1f} s"))
             return
-        self.events.append(f"{what}: failsafe land")
+        self.events.append(critical(f"{what}: failsafe land"))
         self.land(failsafe=True)
         self._motors_off_s = self.t_s + (max(0.0, self._ramp_z) - LAND_FLOOR_M) / self.descent_rate_m_s \
             + ALT_LOSS_EXTRA_S
@@ -401,10 +519,10 @@ class Autopilot:
         self._link_fs = True
         what = f"No sensor data for {silent_s:.1f} s"
         if self.sensor_action == "cut":
-            self.events.append(f"{what}: failsafe cut")
+            self.events.append(critical(f"{what}: failsafe cut"))
             self.disarm()
         else:
-            self.events.append(f"{what}: failsafe land")
+            self.events.append(critical(f"{what}: failsafe land"))
             self.land(failsafe=True)
 
     def log_row(self) -> list[float]:

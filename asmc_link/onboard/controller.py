@@ -21,8 +21,8 @@ from asmc_link.common import config as cfgmod
 from asmc_link.common.binlog import BinLogWriter
 from asmc_link.common.cli import add_config_args, config_from_args
 from asmc_link.onboard.autopilot import LOG_COLUMNS, Autopilot
-from asmc_link.onboard.gcs_link import GcsLink
 from asmc_link.onboard.hil_link import HilLink
+from asmc_link.onboard.mavlink import GcsLink
 
 IDLE_POLL_S = 0.05
 

@@ -1,0 +1,123 @@
+"""COMMAND_LONG and COMMAND_INT: decode, hand to the vehicle (commander) or to the streams, answer with COMMAND_ACK
+and the true result; a non-accepted one also gets a STATUSTEXT with the reason (the vehicle's) and has changed
+nothing. 400 arm/disarm (force 21196), 22 takeoff (param7 m; NaN: TKO_ALT; COMMAND_INT: global frames relative
+to home), 21 land, 300 mission start, 176 set mode (base mode with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom mode
+= FlightState number), 511 set / 510 get message interval, 512 request message, 520 autopilot capabilities, 519
+protocol version, 410 home position; anything else UNSUPPORTED. A REQUEST_MESSAGE denial is INFO, not WARNING
+(QGroundControl asks for several on every connect and reads texts of NOTICE and above aloud). A COMMAND_LONG
+retry (same command and params, confirmation > 0) and an identical COMMAND_INT within DUP_WINDOW_S of wall time
+get the first ACK again, unexecuted."""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+from typing import Any
+
+from asmc_link.common.mavio import MAVLINK_MSG_ID_PROTOCOL_VERSION
+from asmc_link.onboard.commander import ACCEPTED, DENIED, Commander, Decision
+from asmc_link.onboard.mavlink.port import M, Port
+from asmc_link.onboard.mavlink.streams import Streams
+
+FORCE_DISARM_MAGIC = 21196.0
+DUP_WINDOW_S = 2.0
+
+COMMAND_NAMES = {
+    M.MAV_CMD_COMPONENT_ARM_DISARM: "Arm/disarm", M.MAV_CMD_NAV_TAKEOFF: "Takeoff", M.MAV_CMD_NAV_LAND: "Land",
+    M.MAV_CMD_MISSION_START: "Mission start", M.MAV_CMD_DO_SET_MODE: "Set mode",
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: "Message interval", M.MAV_CMD_GET_MESSAGE_INTERVAL: "Message interval",
+    M.MAV_CMD_REQUEST_MESSAGE: "Request message", M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: "Capabilities",
+    M.MAV_CMD_REQUEST_PROTOCOL_VERSION: "Protocol version",
+    M.MAV_CMD_GET_HOME_POSITION: "Home position",
+}
+Params = tuple[float, float, float, float, float, float, float]
+
+
+class CommandProtocol:
+    """Commands from ground stations, answered on `port`; `t_us`: the vehicle time of the last step."""
+
+    def __init__(self, port: Port, commander: Commander, streams: Streams, t_us: Callable[[], int],
+                 flush: Callable[[], None]) -> None:
+        self.port = port
+        self.commander = commander
+        self.streams = streams
+        self._t_us = t_us
+        self._flush = flush
+        self.duplicate_commands = 0
+        # last command per source -> (kind, command, params, ack bytes, wall time)
+        self._last: dict[tuple[int, int], tuple[str, int, bytes, bytes, float]] = {}
+
+    def on_command_long(self, m: Any) -> None:
+        params = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
+        self.command("long", m, m.command, params, None, m.confirmation > 0)
+
+    def on_command_int(self, m: Any) -> None:
+        params = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
+        self.command("int", m, m.command, params, m.frame, True)
+
+    def command(self, kind: str, m: Any, command: int, params: Params, frame: int | None, may_repeat: bool) -> None:
+        """Execute (or recognise a retry), ACK, send what the command asked for, and the reason of a refusal."""
+        port = self.port
+        src = (m.get_srcSystem(), m.get_srcComponent())
+        key_params = struct.pack("<7f", *params) + bytes([frame or 0])
+        now = port.clock()
+        last = self._last.get(src)
+        if may_repeat and last is not None and last[0] == kind and last[1] == command and last[2] == key_params \
+                and now - last[4] < DUP_WINDOW_S:
+            self.duplicate_commands += 1
+            port.send(last[3])
+            return
+        decision, after = self.execute(command, params, frame)
+        result, reason = decision
+        ack = port.pack(port.mav.command_ack_encode(command, result, 0, 0, src[0], src[1]))
+        self._last[src] = (kind, command, key_params, ack, now)
+        port.send(ack)
+        for b in after:
+            port.send(b)
+        if result != ACCEPTED:
+            what = COMMAND_NAMES.get(command, f"Command {command}")
+            if result == M.MAV_RESULT_UNSUPPORTED:
+                port.statustext(reason or f"{what}: unsupported", M.MAV_SEVERITY_INFO)
+            else:
+                sev = M.MAV_SEVERITY_INFO if command == M.MAV_CMD_REQUEST_MESSAGE else M.MAV_SEVERITY_WARNING
+                port.statustext(f"{what} denied: {reason}" if reason else f"{what} denied", sev)
+        self._flush()
+
+    def execute(self, command: int, p: Params, frame: int | None) -> tuple[Decision, list[bytes]]:
+        """The decision and the messages to send after the ACK."""
+        cmd, none = self.commander, []
+        if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] == 1.0:
+                return cmd.arm(), none
+            if p[0] == 0.0:
+                return cmd.disarm(p[1] == FORCE_DISARM_MAGIC), none
+            return Decision(DENIED, "param1 must be 1 (arm) or 0 (disarm)"), none
+        if command == M.MAV_CMD_NAV_TAKEOFF:
+            alt = p[6]
+            if frame is not None and not (isinstance(alt, float) and math.isnan(alt)):
+                if frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT):
+                    alt = alt - self.streams.home[2]
+                elif frame not in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                    return Decision(DENIED, f"frame {frame} unsupported"), none
+            return cmd.takeoff(alt), none
+        if command == M.MAV_CMD_NAV_LAND:
+            return cmd.land(), none
+        if command == M.MAV_CMD_MISSION_START:
+            return cmd.mission_start(), none
+        if command == M.MAV_CMD_DO_SET_MODE:
+            return cmd.set_mode(p[0], p[1], p[2]), none
+        streams, t_us = self.streams, self._t_us()
+        if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return streams.set_interval(p[0], p[1]), none
+        if command == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            return streams.get_interval(p[0])
+        if command == M.MAV_CMD_REQUEST_MESSAGE:
+            return streams.request_message(p[0], p[1], t_us)
+        if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return Decision(ACCEPTED), streams.build(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, t_us)
+        if command == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            return Decision(ACCEPTED), streams.build(MAVLINK_MSG_ID_PROTOCOL_VERSION, t_us)
+        if command == M.MAV_CMD_GET_HOME_POSITION:
+            return Decision(ACCEPTED), streams.build(M.MAVLINK_MSG_ID_HOME_POSITION, t_us)
+        return Decision(M.MAV_RESULT_UNSUPPORTED, f"Command {command} unsupported"), none

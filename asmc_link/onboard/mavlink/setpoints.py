@@ -1,0 +1,81 @@
+"""Offboard setpoints: SET_ATTITUDE_TARGET (quaternion -> roll, pitch, yaw; rates and thrust are not used: altitude
+holds) and SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED; z -> altitude, yaw; x, y, velocities,
+accelerations are not controlled and ignored), honouring the type_mask ignore bits. The vehicle (commander)
+checks and flies them; a rejected one changes nothing and gets a WARNING STATUSTEXT (the same reason at most once
+per SETPOINT_TEXT_GAP_S of wall time); an accepted one is echoed (MAVLink has no ACK for setpoints) as
+POSITION_TARGET_LOCAL_NED and ATTITUDE_TARGET, once per socket read: for the last one accepted in it."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from asmc_link.common.geometry import euler_from_any_quat
+from asmc_link.onboard.commander import Commander
+from asmc_link.onboard.failsafe import finite
+from asmc_link.onboard.mavlink import streams
+from asmc_link.onboard.mavlink.port import M, Port
+
+SETPOINT_TEXT_GAP_S = 1.0
+
+
+class SetpointProtocol:
+    """Decodes setpoints for the commander and echoes the accepted ones."""
+
+    def __init__(self, port: Port, commander: Commander, flush: Callable[[], None]) -> None:
+        self.port = port
+        self.commander = commander
+        self._flush = flush  # flight-state change and events out (a setpoint can end TAKEOFF or MISSION)
+        self._texts_s: dict[str, float] = {}
+        self.echo_target: streams.Target | None = None  # the last one accepted in the current read
+
+    def _reject(self, reason: str) -> None:
+        now = self.port.clock()
+        if now - self._texts_s.get(reason, -1e9) >= SETPOINT_TEXT_GAP_S:
+            self._texts_s[reason] = now
+            self.port.statustext(f"Setpoint rejected: {reason}", M.MAV_SEVERITY_WARNING)
+
+    def _apply(self, alt_m: float, roll_rad: float, pitch_rad: float, yaw_rad: float) -> None:
+        reason = self.commander.setpoint(alt_m, roll_rad, pitch_rad, yaw_rad)
+        if reason is not None:
+            self._reject(reason)
+            return
+        self._flush()
+        self.echo_target = (float(alt_m), 0.0, float(roll_rad), float(pitch_rad), float(yaw_rad))
+
+    def on_attitude_target(self, m: Any) -> None:
+        if m.type_mask & M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+            return
+        e = euler_from_any_quat(list(m.q))
+        if e is None:
+            self._reject("quaternion not usable")
+            return
+        self._apply(self.commander.base_setpoint()[0], *e)
+
+    def on_position_target(self, m: Any) -> None:
+        if m.coordinate_frame != M.MAV_FRAME_LOCAL_NED:
+            self._reject(f"frame {m.coordinate_frame} unsupported (use LOCAL_NED)")
+            return
+        mask = m.type_mask
+        use_z = not mask & M.POSITION_TARGET_TYPEMASK_Z_IGNORE
+        use_yaw = not mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+        if not use_z and not use_yaw:
+            return
+        alt, roll, pitch, yaw = self.commander.base_setpoint()
+        if use_z:
+            if not finite(m.z):
+                self._reject("z not finite")
+                return
+            alt = -m.z
+        if use_yaw:
+            yaw = m.yaw
+        self._apply(alt, roll, pitch, yaw)
+
+    def send_echo(self, t_us: int) -> None:
+        """The echo of the last accepted setpoint, if any (end of a read)."""
+        target, self.echo_target = self.echo_target, None
+        if target is None:
+            return
+        mav, port = self.port.mav, self.port
+        port.send(port.pack(streams.position_target(mav, t_us, target)))
+        port.send(port.pack(streams.attitude_target(mav, t_us, target)))

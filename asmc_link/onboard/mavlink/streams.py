@@ -1,0 +1,392 @@
+"""Telemetry streams (PX4's mavlink_messages: one function per message): what each message carries, its default
+rate, and the scheduling on vehicle time that MAV_CMD_SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL /
+REQUEST_MESSAGE change or use. Every message is built from the autopilot's read-only `VehicleStatus`.
+
+Default intervals (vehicle time): HEARTBEAT and SYS_STATUS 1 Hz, ATTITUDE and ATTITUDE_QUATERNION 50 Hz,
+LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ALTITUDE, VFR_HUD, SERVO_OUTPUT_RAW, NAMED_VALUE_FLOAT 10 Hz (16 per
+burst: PI_<CH>, S_<CH>, D1_<CH>, DU_<CH> for CH in Z PHI THE PSI: adaptive gain Pi, sliding variable s, auxiliary
+state delta1, saturation excess Delta u), EXTENDED_SYS_STATE 2 Hz; HOME_POSITION, AUTOPILOT_VERSION,
+PROTOCOL_VERSION, POSITION_TARGET_LOCAL_NED and ATTITUDE_TARGET on request (or with an interval).
+
+SYS_STATUS errors: errors_comm = frames dropped on both links (bad, foreign, from a stranger, by the kernel);
+errors_count1 HIL frames dropped (bad, from another system id, datagrams from an address other than the
+simulator's, datagrams the kernel dropped with the receive buffer full), errors_count2 HIL steps lost or out of
+order, errors_count3 GCS frames dropped (bad, signing rejections included; kernel, buffer full), errors_count4
+GCS frames for other systems; drop_rate_comm = dropped / received over the last SYS_STATUS period, in 1/100 %;
+load = the longest control-loop iteration since the last SYS_STATUS over the control period, in 1/10 %. Ready to
+fly (QGC) = PREARM_CHECK enabled and healthy, and every enabled sensor healthy: the optical flow is not enabled
+below its range (autopilot.QUIET_ALT_M), where it has nothing to measure. No battery is modelled: SYS_STATUS
+carries MAVLink's unknown markers.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+from asmc_link.common.geometry import ned_to_geodetic, quat_from_euler
+from asmc_link.common.mavio import MAVLINK_MSG_ID_PROTOCOL_VERSION, pack
+from asmc_link.common.protocol import FlightState
+from asmc_link.onboard.autopilot import QUIET_ALT_M, VehicleStatus
+from asmc_link.onboard.commander import ACCEPTED, DENIED, TEMPORARILY_REJECTED, Decision
+from asmc_link.onboard.failsafe import finite
+from asmc_link.onboard.health import BARO, FLOW, IMU, MAG, SONAR
+from asmc_link.onboard.mavlink import services
+from asmc_link.onboard.mavlink.port import M, Port
+
+CHANNEL_TAGS = ("Z", "PHI", "THE", "PSI")
+Home = tuple[float, float, float]  # latitude_deg, longitude_deg, altitude_amsl_m
+
+# message id -> default interval in microseconds of vehicle time (0 = not streamed by default)
+DEFAULT_INTERVALS_US = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1_000_000,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1_000_000,
+    M.MAVLINK_MSG_ID_ATTITUDE: 20_000,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 20_000,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 100_000,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 100_000,
+    M.MAVLINK_MSG_ID_ALTITUDE: 100_000,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 500_000,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 100_000,
+    M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 100_000,
+    M.MAVLINK_MSG_ID_VFR_HUD: 100_000,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0,
+    M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: 0,
+    MAVLINK_MSG_ID_PROTOCOL_VERSION: 0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 0,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 0,
+}
+# POSITION_TARGET_LOCAL_NED echo: z, vz and yaw used (x, y, vx, vy, accelerations, yaw rate ignored)
+TARGET_POS_MASK = 0b101111011011
+TARGET_ATT_MASK = 0b01000111  # attitude only: no body rates, no thrust
+SENSOR_FRESH_US = 500_000
+
+SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+           | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_LASER_POSITION)
+CONTROL_BITS = (M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+                | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+
+LANDED_STATE = {
+    FlightState.DISARMED: M.MAV_LANDED_STATE_ON_GROUND,
+    FlightState.ARMED: M.MAV_LANDED_STATE_ON_GROUND,
+    FlightState.TAKEOFF: M.MAV_LANDED_STATE_TAKEOFF,
+    FlightState.FLYING: M.MAV_LANDED_STATE_IN_AIR,
+    FlightState.MISSION: M.MAV_LANDED_STATE_IN_AIR,
+    FlightState.LANDING: M.MAV_LANDED_STATE_LANDING,
+    FlightState.FAILSAFE: M.MAV_LANDED_STATE_LANDING,
+}
+Target = tuple[float, float, float, float, float]  # altitude, climb rate, roll, pitch, yaw
+
+
+# ---- one function per message ------------------------------------------------------------------------------
+def heartbeat(mav: Any, st: VehicleStatus) -> Any:
+    s = st.state
+    base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if s != FlightState.DISARMED:
+        base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+    if s == FlightState.FAILSAFE:
+        status = M.MAV_STATE_CRITICAL
+    elif s != FlightState.DISARMED:
+        status = M.MAV_STATE_ACTIVE
+    else:
+        status = M.MAV_STATE_STANDBY
+    return mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_GENERIC, base, int(s), status)
+
+
+class SensorSeen:
+    """Vehicle time each optional sensor last delivered a sample in a step the link saw (SYS_STATUS health)."""
+
+    def __init__(self) -> None:
+        self.seen_us = {"mag": -1, "baro": -1, "sonar": -1, "flow": -1}
+        self.flow_present = False
+
+    def on_step(self, step: Any) -> None:
+        t_us, seen = step.time_usec, self.seen_us
+        if step.mag is not None:
+            seen["mag"] = t_us
+        if step.pressure_pa is not None:
+            seen["baro"] = t_us
+        if step.sonar is not None:
+            seen["sonar"] = t_us
+        flow = getattr(step, "flow", None)
+        if flow is not None:
+            self.flow_present = True
+            if flow[2] > 0:
+                seen["flow"] = t_us
+
+
+def sensor_bits(st: VehicleStatus, t_us: int, seen: SensorSeen, stalled: bool,
+                prearm_ok: Callable[[], bool]) -> tuple[int, int, int]:
+    """SYS_STATUS (present, enabled, health) bits."""
+    present = (SENSORS | CONTROL_BITS | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_PREARM_CHECK
+               | M.MAV_SYS_STATUS_GEOFENCE)
+    if seen.flow_present:
+        present |= M.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW
+    enabled = present if st.state != FlightState.DISARMED else present & ~CONTROL_BITS
+    est = st.est
+    if est is None or est.z_m < QUIET_ALT_M:  # the flow below its range (on the ground): not in use, so not
+        enabled &= ~M.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW  # "enabled and unhealthy" (QGC: all sensors healthy)
+    health = CONTROL_BITS | M.MAV_SYS_STATUS_GEOFENCE  # the fence is enforced on every command
+    fresh = t_us - SENSOR_FRESH_US
+    if not stalled and est is not None:
+        health |= M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS
+        s = seen.seen_us
+        if s["mag"] >= fresh:
+            health |= M.MAV_SYS_STATUS_SENSOR_3D_MAG
+        if s["baro"] >= fresh:
+            health |= M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+        if s["sonar"] >= fresh:
+            health |= M.MAV_SYS_STATUS_SENSOR_LASER_POSITION
+        if s["flow"] >= fresh:
+            health |= M.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW
+        # a sensor that delivers only NaN, absurd or rejected samples is present but not healthy (health.py);
+        # sonar and flow below their range are expected to be lost and stay as they are
+        lost = st.sensors_lost
+        if lost[IMU]:
+            health &= ~(M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS)
+        if lost[BARO]:
+            health &= ~M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+        if lost[MAG]:
+            health &= ~M.MAV_SYS_STATUS_SENSOR_3D_MAG
+        if est.z_m >= QUIET_ALT_M:
+            if lost[SONAR]:
+                health &= ~M.MAV_SYS_STATUS_SENSOR_LASER_POSITION
+            if lost[FLOW]:
+                health &= ~M.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW
+        if prearm_ok():
+            health |= M.MAV_SYS_STATUS_PREARM_CHECK
+    return present, enabled, health
+
+
+class LinkCounts(NamedTuple):
+    """Frame counts of both links for SYS_STATUS (cumulative)."""
+
+    hil_drop: int  # HIL frames dropped: bad, foreign, strangers, kernel
+    hil_lost: int  # HIL steps lost or out of order
+    hil_got: int  # HIL datagrams received, strangers and kernel drops included
+    gcs_bad: int  # GCS frames dropped: bad (signing included), kernel
+    gcs_foreign: int  # GCS frames for other systems
+    gcs_got: int  # GCS datagrams received, kernel drops included
+
+
+def attitude(mav: Any, st: VehicleStatus, t_us: int) -> list[Any]:
+    est = st.est
+    if est is None:
+        return []
+    return [mav.attitude_encode(t_us // 1000, est.phi_rad, est.theta_rad, est.psi_rad, est.p_rad_s, est.q_rad_s,
+                                est.r_rad_s)]
+
+
+def attitude_quaternion(mav: Any, st: VehicleStatus, t_us: int) -> list[Any]:
+    est = st.est
+    if est is None:
+        return []
+    q = quat_from_euler(est.phi_rad, est.theta_rad, est.psi_rad)
+    return [mav.attitude_quaternion_encode(t_us // 1000, *q, est.p_rad_s, est.q_rad_s, est.r_rad_s)]
+
+
+def local_position(mav: Any, st: VehicleStatus, t_us: int) -> list[Any]:
+    est = st.est
+    if est is None:
+        return []
+    x, y, vx, vy = st.horizontal
+    return [mav.local_position_ned_encode(t_us // 1000, x, y, -est.z_m, vx, vy, -est.vz_m_s)]
+
+
+def _cm(v: float) -> int:
+    return max(-32768, min(32767, int(round(v * 100.0))))
+
+
+def global_position(mav: Any, st: VehicleStatus, t_us: int, home: Home) -> list[Any]:
+    """lat/lon from home and the local position (never 0/0, or QGC ignores the position)."""
+    est = st.est
+    if est is None:
+        return []
+    x, y, vx, vy = st.horizontal
+    lat0, lon0, alt0 = home
+    lat, lon = ned_to_geodetic(x, y, lat0, lon0)
+    hdg = int(round(math.degrees(est.psi_rad) * 100.0)) % 36000
+    return [mav.global_position_int_encode(
+        t_us // 1000, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round((alt0 + est.z_m) * 1000.0)),
+        int(round(est.z_m * 1000.0)), _cm(vx), _cm(vy), _cm(-est.vz_m_s), hdg)]
+
+
+def altitude(mav: Any, st: VehicleStatus, t_us: int, home: Home) -> list[Any]:
+    est = st.est
+    if est is None:
+        return []
+    amsl = home[2] + est.z_m
+    return [mav.altitude_encode(t_us, amsl, amsl, est.z_m, est.z_m, home[2], est.z_m)]
+
+
+def extended_sys_state(mav: Any, st: VehicleStatus) -> Any:
+    return mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, LANDED_STATE[st.state])
+
+
+def servo_output(mav: Any, st: VehicleStatus, t_us: int) -> list[Any]:
+    pwm = [int(1000 + 1000 * m) for m in st.motors_norm] + [0] * 12
+    return [mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm[:8], *pwm[8:16])]
+
+
+def named_values(mav: Any, st: VehicleStatus, t_us: int) -> list[Any]:
+    out = st.out
+    t_ms = t_us // 1000
+    msgs = []
+    for prefix, values in (("PI", out.gain), ("S", out.s), ("D1", out.delta1), ("DU", out.du)):
+        for tag, v in zip(CHANNEL_TAGS, values, strict=True):
+            msgs.append(mav.named_value_float_encode(t_ms, f"{prefix}_{tag}".encode(), v))
+    return msgs
+
+
+def vfr_hud(mav: Any, st: VehicleStatus, home: Home) -> list[Any]:
+    """QGroundControl's ground speed, climb rate and throttle come only from VFR_HUD (airspeed: no sensor, ground
+    speed in still air)."""
+    est = st.est
+    if est is None:
+        return []
+    _, _, vx, vy = st.horizontal
+    gs = math.hypot(vx, vy)
+    hdg = int(round(math.degrees(est.psi_rad))) % 360
+    thr = int(round(100.0 * sum(st.motors_norm) / 4.0))
+    return [mav.vfr_hud_encode(gs, gs, hdg, max(0, min(100, thr)), home[2] + est.z_m, est.vz_m_s)]
+
+
+def position_target(mav: Any, t_us: int, target: Target) -> Any:
+    a, v, _, _, y = target
+    return mav.position_target_local_ned_encode(t_us // 1000, M.MAV_FRAME_LOCAL_NED, TARGET_POS_MASK, 0.0, 0.0,
+                                                -a, 0.0, 0.0, -v, 0.0, 0.0, 0.0, y, 0.0)
+
+
+def attitude_target(mav: Any, t_us: int, target: Target) -> Any:
+    _, _, r, p, y = target
+    return mav.attitude_target_encode(t_us // 1000, TARGET_ATT_MASK, quat_from_euler(r, p, y), 0.0, 0.0, 0.0, 0.0)
+
+
+# ---- the schedule ------------------------------------------------------------------------------------------
+class Streams:
+    """Message intervals and the due times on vehicle time; builds any streamable message on request."""
+
+    def __init__(self, port: Port, status: Callable[[], VehicleStatus], prearm_ok: Callable[[], bool],
+                 counts: Callable[[], LinkCounts], home: Home, sysid: int) -> None:
+        self.port = port
+        self._status = status
+        self._prearm_ok = prearm_ok
+        self._counts = counts
+        self.home = home
+        self.sysid = sysid
+        self.version_word = services.version_word()
+        self.intervals_us = dict(DEFAULT_INTERVALS_US)
+        self._due_us = {mid: 0 for mid in self.intervals_us}
+        self.next_us = 0
+        self.sensors = SensorSeen()
+        self.stalled = True  # no sensor steps lately (the idle path): IMU and AHRS not healthy
+        self.heartbeat_wall_s = 0.0  # wall time of the last HEARTBEAT built
+        self.window_max_load: Callable[[], int] = lambda: 0  # SYS_STATUS load (the controller's tick timing)
+        self._drop_prev = (0, 0)
+        mav, home_ = port.mav, home
+        self._builders: dict[int, Callable[[VehicleStatus, int], list[Any]]] = {
+            M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
+            M.MAVLINK_MSG_ID_SYS_STATUS: lambda st, t: [self._sys_status(st, t)],
+            M.MAVLINK_MSG_ID_ATTITUDE: lambda st, t: attitude(mav, st, t),
+            M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: lambda st, t: attitude_quaternion(mav, st, t),
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: lambda st, t: local_position(mav, st, t),
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: lambda st, t: global_position(mav, st, t, home_),
+            M.MAVLINK_MSG_ID_ALTITUDE: lambda st, t: altitude(mav, st, t, home_),
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: lambda st, t: [extended_sys_state(mav, st)],
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: lambda st, t: servo_output(mav, st, t),
+            M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: lambda st, t: named_values(mav, st, t),
+            M.MAVLINK_MSG_ID_VFR_HUD: lambda st, t: vfr_hud(mav, st, home_),
+            M.MAVLINK_MSG_ID_HOME_POSITION: lambda st, t: [services.home_position(mav, home_, t)],
+            M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+                lambda st, t: [services.autopilot_version(mav, self.sysid, self.version_word)],
+            MAVLINK_MSG_ID_PROTOCOL_VERSION: lambda st, t: [services.protocol_version()],
+            M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: lambda st, t: [position_target(mav, t, st.target)],
+            M.MAVLINK_MSG_ID_ATTITUDE_TARGET: lambda st, t: [attitude_target(mav, t, st.target)],
+        }
+
+    def _heartbeat(self, st: VehicleStatus, t_us: int) -> list[Any]:
+        self.heartbeat_wall_s = self.port.clock()
+        return [heartbeat(self.port.mav, st)]
+
+    def _sys_status(self, st: VehicleStatus, t_us: int) -> Any:
+        present, enabled, health = sensor_bits(st, t_us, self.sensors, self.stalled, self._prearm_ok)
+        c = self._counts()
+        bad = c.hil_drop + c.gcs_bad + c.gcs_foreign
+        got = c.hil_got + c.gcs_got + c.hil_lost
+        d_bad, d_got = bad + c.hil_lost - self._drop_prev[0], got - self._drop_prev[1]
+        self._drop_prev = (bad + c.hil_lost, got)
+        drop = min(10000, int(10000 * d_bad / d_got)) if d_got > 0 else 0
+        m = 0xFFFF
+        return self.port.mav.sys_status_encode(
+            present, enabled, health, self.window_max_load(), 0xFFFF, -1, -1, drop, min(bad, m), min(c.hil_drop, m),
+            min(c.hil_lost, m), min(c.gcs_bad, m), min(c.gcs_foreign, m))
+
+    def has(self, mid: int) -> bool:
+        return mid in self._builders
+
+    def build(self, mid: int, t_us: int) -> list[bytes]:
+        """Message `mid` now, packed ([] without an estimate for the estimate's messages)."""
+        msgs = self._builders[mid](self._status(), t_us)
+        if mid == M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:  # a burst of 16: one signing timestamp refresh less each
+            mav = self.port.mav
+            return [pack(mav, m) for m in msgs]
+        return [self.port.pack(m) for m in msgs]
+
+    def emit_due(self, t_us: int) -> None:
+        """Send every stream due at t_us and schedule its next time."""
+        bufs: list[bytes] = []
+        nxt = None
+        for mid, interval in self.intervals_us.items():
+            if interval <= 0:
+                continue
+            due = self._due_us[mid]
+            if t_us >= due:
+                bufs.extend(self.build(mid, t_us))
+                due = max(due + interval, t_us + 1) if due else t_us + interval
+                self._due_us[mid] = due
+            nxt = due if nxt is None or due < nxt else nxt
+        self.next_us = nxt if nxt is not None else t_us + 1_000_000
+        for b in bufs:
+            self.port.send(b)
+
+    # ---- MAV_CMD_SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE ---------------------------
+    def set_interval(self, mid: float, interval_us: float) -> Decision:
+        if not finite(mid) or int(mid) not in self._builders:
+            return Decision(DENIED, f"message {mid:g} not available")
+        mid = int(mid)
+        if not finite(interval_us) or (interval_us < 0 and interval_us != -1):
+            return Decision(DENIED, "interval must be -1, 0 or > 0 us")
+        if interval_us == -1:
+            self.intervals_us[mid] = 0
+        elif interval_us == 0:
+            self.intervals_us[mid] = DEFAULT_INTERVALS_US[mid]
+        else:
+            self.intervals_us[mid] = max(1, int(interval_us))
+        self._due_us[mid] = 0
+        self.next_us = 0
+        return Decision(ACCEPTED)
+
+    def interval_msg(self, mid: int) -> bytes:
+        """MESSAGE_INTERVAL for mid: 0 not available, -1 not streamed."""
+        iv = (self.intervals_us[mid] or -1) if mid in self._builders else 0
+        return self.port.pack(self.port.mav.message_interval_encode(mid & 0xFFFF, iv))
+
+    def get_interval(self, mid: float) -> tuple[Decision, list[bytes]]:
+        if not finite(mid) or mid < 0:
+            return Decision(DENIED, "bad message id"), []
+        return Decision(ACCEPTED), [self.interval_msg(int(mid))]
+
+    def request_message(self, mid: float, p2: float, t_us: int) -> tuple[Decision, list[bytes]]:
+        if not finite(mid) or mid < 0:
+            return Decision(DENIED, "bad message id"), []
+        mid = int(mid)
+        if mid == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL and finite(p2):
+            return Decision(ACCEPTED), [self.interval_msg(int(p2))]
+        if mid not in self._builders:
+            return Decision(DENIED, f"message {mid} not available"), []
+        msgs = self.build(mid, t_us)
+        if not msgs:
+            return Decision(TEMPORARILY_REJECTED, f"message {mid}: no estimate yet"), []
+        return Decision(ACCEPTED), msgs
