@@ -251,7 +251,7 @@ def test_raw_frames_parse_without_sequence_gaps(stack):
     assert len(att_t) > 100 and steps == [20], f"ATTITUDE time steps {steps}"
     if len(set(seqs)) == 1:
         pytest.xfail(f"the controller sends every frame with seq {seqs[0]} (pymavlink pack() does not count; "
-                     "gcs_link must advance mav.seq per frame): gaps cannot be told")
+                     "the GCS link must advance mav.seq per frame): gaps cannot be told")
     gaps = [(a, b) for a, b in zip(seqs, seqs[1:], strict=False) if (b - a) % 256 != 1]
     assert not gaps, f"{len(gaps)} sequence gaps, first {gaps[:5]}"
 

@@ -21,8 +21,11 @@ estimated altitude takes at that thrust, plus OPEN_LOOP_SETTLE_S, then motors of
 are events (STATUSTEXT), reported in the air only (sonar and flow not below QUIET_ALT_M: below their range).
 
 The state's number is the HEARTBEAT custom_mode (and MAV_CMD_DO_SET_MODE's custom mode). Commands arrive through
-the GCS link, which asks `deny_<command>` first: None means allowed, a string is the reason for a denial, and
-then nothing changes. The command methods themselves only act.
+the GCS link and are decided by `commander.Commander`, which asks `deny_<command>` first: None means allowed, a
+string is the reason for a denial, and then nothing changes. The command methods themselves only act. The GCS-loss
+and fence failsafes (`failsafe.py`) are the vehicle's too: the link reports GCS heartbeats (`gcs_heartbeat`) and
+calls `check_failsafes` after each step. Events are typed (`events.Event`: severity and text); the outside reads
+the vehicle through `status()`, a read-only `VehicleStatus`.
 """
 
 from __future__ import annotations
@@ -30,7 +33,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from asmc_link.common import config as cfgmod
 from asmc_link.common.protocol import FlightState
@@ -45,6 +47,7 @@ from asmc_link.onboard.health import BARO, FLOW, IMU, SONAR, SensorHealth
 from asmc_link.onboard.hil_link import SensorStep
 from asmc_link.onboard.mixer import Mixer
 from asmc_link.onboard.params import AutopilotSettings
+from asmc_link.onboard.status import VehicleStatus, horizontal_of
 
 ON_GROUND = (FlightState.DISARMED, FlightState.ARMED)  # the estimator may assume altitude 0
 AIRBORNE = (FlightState.TAKEOFF, FlightState.FLYING, FlightState.MISSION, FlightState.LANDING,
@@ -83,48 +86,6 @@ REPORT_LOW = REPORT_ALL & ~((1 << SONAR) | (1 << FLOW))
 def _health_event(text: str) -> Event:
     """health.SensorHealth's transitions are "<sensor> lost" (WARNING) or "<sensor> back" (INFO)."""
     return warning(text) if text.endswith(" lost") else info(text)
-
-
-@dataclass(frozen=True)
-class VehicleStatus:
-    """What the vehicle shows the outside (telemetry streams, logs): built at most once per tick and after a command,
-    read-only, so the GCS link never reaches into the autopilot's attributes."""
-
-    t_us: int  # vehicle time of the last sensor step (0 before the first)
-    state: FlightState
-    armed: bool
-    est: Estimate | None
-    ref: Reference
-    setpoint: tuple[float, float, float, float]  # altitude_m, roll, pitch, yaw
-    out: ControlOutput
-    motors_norm: tuple[float, float, float, float]
-    sensors_lost: tuple[bool, ...]  # per health.IMU .. health.FLOW
-    horizontal: tuple[float, float, float, float]  # x, y, vx, vy NED from the estimator where it has them, else 0
-
-    @property
-    def target(self) -> tuple[float, float, float, float, float]:
-        """(altitude, climb rate, roll, pitch, yaw) the controller is flying to: the reference in the air."""
-        if self.state in ON_GROUND:
-            a, r, p, y = self.setpoint
-            return a, 0.0, r, p, y
-        ref = self.ref
-        return ref.z[0], ref.z[1], ref.phi[0], ref.theta[0], ref.psi[0]
-
-
-def _horizontal(estimator) -> tuple[float, float, float, float]:
-    x = y = vx = vy = 0.0
-    try:
-        pos = getattr(estimator, "position_ned", None)
-        if pos is not None:
-            x, y = float(pos[0]), float(pos[1])
-        vel = getattr(estimator, "velocity_ned", None)
-        if vel is not None:
-            vx, vy = float(vel[0]), float(vel[1])
-    except Exception:  # noqa: BLE001 - an estimator without usable horizontal state
-        return 0.0, 0.0, 0.0, 0.0
-    if not all(math.isfinite(v) for v in (x, y, vx, vy)):
-        return 0.0, 0.0, 0.0, 0.0
-    return x, y, vx, vy
 
 
 class Autopilot:
@@ -190,7 +151,7 @@ class Autopilot:
             state = self.state
             st = self._status = VehicleStatus(
                 self._last_us or 0, state, state != FlightState.DISARMED, self.est, self.ref, self.setpoint,
-                self.out, self.motors_norm, tuple(self.health.lost), _horizontal(self.estimator))
+                self.out, self.motors_norm, tuple(self.health.lost), horizontal_of(self.estimator))
         return st
 
     def prearm_ok(self) -> bool:

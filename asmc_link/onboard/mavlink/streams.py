@@ -28,12 +28,13 @@ from typing import Any, NamedTuple
 from asmc_link.common.geometry import ned_to_geodetic, quat_from_euler
 from asmc_link.common.mavio import MAVLINK_MSG_ID_PROTOCOL_VERSION, pack
 from asmc_link.common.protocol import FlightState
-from asmc_link.onboard.autopilot import QUIET_ALT_M, VehicleStatus
+from asmc_link.onboard.autopilot import QUIET_ALT_M
 from asmc_link.onboard.commander import ACCEPTED, DENIED, TEMPORARILY_REJECTED, Decision
 from asmc_link.onboard.failsafe import finite
 from asmc_link.onboard.health import BARO, FLOW, IMU, MAG, SONAR
 from asmc_link.onboard.mavlink import services
 from asmc_link.onboard.mavlink.port import M, Port
+from asmc_link.onboard.status import VehicleStatus
 
 CHANNEL_TAGS = ("Z", "PHI", "THE", "PSI")
 Home = tuple[float, float, float]  # latitude_deg, longitude_deg, altitude_amsl_m

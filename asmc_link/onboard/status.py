@@ -1,0 +1,54 @@
+"""The vehicle as the outside sees it: a read-only snapshot of the autopilot (`Autopilot.status()`), so that the
+telemetry streams and logs never reach into the autopilot's attributes."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from asmc_link.common.protocol import FlightState
+from asmc_link.onboard.control.base import ControlOutput, Estimate, Reference
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What the vehicle shows the outside (telemetry streams, logs): built at most once per tick and after a command,
+    read-only, so the GCS link never reaches into the autopilot's attributes."""
+
+    t_us: int  # vehicle time of the last sensor step (0 before the first)
+    state: FlightState
+    armed: bool
+    est: Estimate | None
+    ref: Reference
+    setpoint: tuple[float, float, float, float]  # altitude_m, roll, pitch, yaw
+    out: ControlOutput
+    motors_norm: tuple[float, float, float, float]
+    sensors_lost: tuple[bool, ...]  # per health.IMU .. health.FLOW
+    horizontal: tuple[float, float, float, float]  # x, y, vx, vy NED from the estimator where it has them, else 0
+
+    @property
+    def target(self) -> tuple[float, float, float, float, float]:
+        """(altitude, climb rate, roll, pitch, yaw) the controller is flying to: the reference in the air."""
+        if self.state in (FlightState.DISARMED, FlightState.ARMED):
+            a, r, p, y = self.setpoint
+            return a, 0.0, r, p, y
+        ref = self.ref
+        return ref.z[0], ref.z[1], ref.phi[0], ref.theta[0], ref.psi[0]
+
+
+def horizontal_of(estimator: Any) -> tuple[float, float, float, float]:
+    """(x, y, vx, vy) NED from the estimator where it has them (finite), else zeros."""
+    x = y = vx = vy = 0.0
+    try:
+        pos = getattr(estimator, "position_ned", None)
+        if pos is not None:
+            x, y = float(pos[0]), float(pos[1])
+        vel = getattr(estimator, "velocity_ned", None)
+        if vel is not None:
+            vx, vy = float(vel[0]), float(vel[1])
+    except Exception:  # noqa: BLE001 - an estimator without usable horizontal state
+        return 0.0, 0.0, 0.0, 0.0
+    if not all(math.isfinite(v) for v in (x, y, vx, vy)):
+        return 0.0, 0.0, 0.0, 0.0
+    return x, y, vx, vy
