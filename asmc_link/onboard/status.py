@@ -4,17 +4,16 @@ telemetry streams and logs never reach into the autopilot's attributes."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from asmc_link.common.protocol import FlightState
 from asmc_link.onboard.control.base import ControlOutput, Estimate, Reference
 
 
-@dataclass(frozen=True)
-class VehicleStatus:
+class VehicleStatus(NamedTuple):
     """What the vehicle shows the outside (telemetry streams, logs): built at most once per tick and after a command,
-    read-only, so the GCS link never reaches into the autopilot's attributes."""
+    only when asked for, read-only (a NamedTuple: a frozen dataclass costs several microseconds more to build, in a
+    5 ms control period)."""
 
     t_us: int  # vehicle time of the last sensor step (0 before the first)
     state: FlightState

@@ -195,7 +195,7 @@ class GcsLink:
         ap = self.ap
         for e in ap.check_failsafes(t_us):  # the failsafe's own text first, the landing's events after
             self.statustext(e.text, e.severity)
-        if ap.status().state is not self._last_state or ap.events:
+        if ap.state is not self._last_state or ap.events:  # (the state alone: no snapshot)
             self._flush()
         if t_us >= streams.next_us:
             streams.emit_due(t_us)
@@ -260,7 +260,7 @@ class GcsLink:
         if self.parameters.streaming:
             self.parameters.stream()
         ap = self.ap
-        if ap.status().state is not self._last_state or ap.events:
+        if ap.state is not self._last_state or ap.events:  # (the state alone: no snapshot)
             self._flush()
 
     def handle(self, msg: Any, addr: Any = None) -> None:
