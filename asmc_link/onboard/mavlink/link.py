@@ -219,7 +219,7 @@ class GcsLink:
     def _flush(self) -> None:
         """Flight-state change and autopilot events out now."""
         ap = self.ap
-        st = ap.status().state
+        st = ap.state  # (no snapshot unless the state changed: a flood of setpoints flushes after each one)
         if st is not self._last_state:
             was = self._last_state
             self._last_state = st
