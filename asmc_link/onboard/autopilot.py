@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from asmc_link.common import config as cfgmod
 from asmc_link.common.protocol import FlightState
@@ -81,6 +81,7 @@ MAX_COAST_STEPS = 20  # a gap of up to this many lost sensor steps (real time) i
                       # sample; a longer one is a stall or a restart and is not bridged
 QUIET_ALT_M = 0.15  # below this estimated altitude sonar and flow losses are expected (their minimum range)
 REPORT_LOW = REPORT_ALL & ~((1 << SONAR) | (1 << FLOW))
+NO_EVENTS: tuple[Event, ...] = ()
 
 
 def _health_event(text: str) -> Event:
@@ -170,22 +171,19 @@ class Autopilot:
         """The GCS link heard a ground station's HEARTBEAT at vehicle time t_us."""
         self.gcs_loss.heard(t_us)
 
-    def check_failsafes(self, t_us: int) -> list[Event]:
+    def check_failsafes(self, t_us: int) -> Sequence[Event]:
         """After each control step (and its log row): GCS loss, then the altitude fence; the failsafe's own
         STATUSTEXT first (returned, to be sent at once), the landing's events follow in `events`."""
-        out: list[Event] = []
-        trip = self.gcs_loss.check(t_us, self.state)
-        if trip is not None:
-            out.append(trip.event)
-            if trip.land:
-                self.land(failsafe=True)
+        gcs = self.gcs_loss.check(t_us, self.state)
+        if gcs is not None and gcs.land:
+            self.land(failsafe=True)
         est = self.est
-        trip = self.fence.check(self.state, est.z_m if est is not None else None)
-        if trip is not None:
-            out.append(trip.event)
-            if trip.land:
-                self.land(failsafe=True)
-        return out
+        fence = self.fence.check(self.state, est.z_m if est is not None else None)
+        if fence is not None and fence.land:
+            self.land(failsafe=True)
+        if gcs is None and fence is None:
+            return NO_EVENTS  # the usual case: nothing allocated in the 5 ms tick
+        return [t.event for t in (gcs, fence) if t is not None]
 
     def set_sensor_failsafe(self, timeout_s: float, action: str) -> None:
         """FS_SNS_TIMEOUT / FS_SNS_ACTION changed (the GCS link's parameters)."""

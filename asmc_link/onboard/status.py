@@ -48,6 +48,6 @@ def horizontal_of(estimator: Any) -> tuple[float, float, float, float]:
             vx, vy = float(vel[0]), float(vel[1])
     except Exception:  # noqa: BLE001 - an estimator without usable horizontal state
         return 0.0, 0.0, 0.0, 0.0
-    if not all(math.isfinite(v) for v in (x, y, vx, vy)):
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(vx) and math.isfinite(vy)):
         return 0.0, 0.0, 0.0, 0.0
     return x, y, vx, vy

@@ -43,15 +43,15 @@ def test_gcs_loss_lands_after_the_timeout_of_vehicle_time_and_two_seconds_of_wal
     ap.gcs_heartbeat(t0)
     timeout_us = 1_500_000
     clock.now_s += 5.0
-    assert ap.check_failsafes(t0 + timeout_us - STEP_US) == [] and ap.state == FlightState.TAKEOFF
+    assert list(ap.check_failsafes(t0 + timeout_us - STEP_US)) == [] and ap.state == FlightState.TAKEOFF
     clock.now_s -= 4.0  # vehicle time is up, but only 1 s of wall time passed (fast lockstep): not yet
-    assert ap.check_failsafes(t0 + timeout_us) == [] and ap.state == FlightState.TAKEOFF
+    assert list(ap.check_failsafes(t0 + timeout_us)) == [] and ap.state == FlightState.TAKEOFF
     clock.now_s += 1.0
     (e,) = ap.check_failsafes(t0 + timeout_us)
     assert (e.severity, e.text) == (CRITICAL, "GCS lost for 1.5 s: failsafe land")
     assert ap.state == FlightState.FAILSAFE
     assert [(x.severity, x.text) for x in ap.take_events()] == [(CRITICAL, "Failsafe: landing")]
-    assert ap.check_failsafes(t0 + 2 * timeout_us) == []  # once per loss
+    assert list(ap.check_failsafes(t0 + 2 * timeout_us)) == []  # once per loss
 
 
 def test_gcs_loss_with_action_none_warns_and_flies_on():
@@ -66,7 +66,7 @@ def test_gcs_loss_with_action_none_warns_and_flies_on():
 def test_no_gcs_heartbeat_ever_no_failsafe_unless_configured_from_arming():
     ap, clock = flying()
     clock.now_s += 100.0
-    assert ap.check_failsafes(ap.status().t_us + 60_000_000) == [] and ap.state == FlightState.TAKEOFF
+    assert list(ap.check_failsafes(ap.status().t_us + 60_000_000)) == [] and ap.state == FlightState.TAKEOFF
     ap, clock = flying("controller.failsafe.require_gcs_heartbeat=false")
     clock.now_s += 100.0
     (e,) = ap.check_failsafes(ap.status().t_us + 3_000_000)
@@ -95,18 +95,18 @@ def test_fence_breach_while_flying_lands_once_per_flight():
     assert (e.severity, e.text) == (CRITICAL, "Fence breach 3.31 m > 3.30 m: failsafe land")
     assert ap.state == FlightState.FAILSAFE
     assert [x.text for x in ap.take_events()] == ["Failsafe: landing"]
-    assert ap.check_failsafes(ap.status().t_us) == []
+    assert list(ap.check_failsafes(ap.status().t_us)) == []
 
 
 def test_fence_inside_the_margin_is_not_a_breach_and_action_none_only_warns_once():
     ap, _ = flying("controller.failsafe.fence_action=none")
     ap.est = ap.est._replace(z_m=3.29)
-    assert ap.check_failsafes(ap.status().t_us) == []
+    assert list(ap.check_failsafes(ap.status().t_us)) == []
     ap.est = ap.est._replace(z_m=3.5)
     (e,) = ap.check_failsafes(ap.status().t_us)
     assert (e.severity, e.text) == (WARNING, "Fence breach 3.50 m > 3.30 m (action none)")
     assert ap.state == FlightState.TAKEOFF
-    assert ap.check_failsafes(ap.status().t_us) == []
+    assert list(ap.check_failsafes(ap.status().t_us)) == []
 
 
 def test_fence_rearms_after_the_flight():
