@@ -1,4 +1,4 @@
-"""MAVLink 2 message signing for the GCS link (asmc_link/onboard/mavlink/link.py) and the bridge (asmc_link/bridge.py).
+"""MAVLink 2 message signing for the GCS link (asmc_link/gcs_link.py) and the bridge (asmc_link/bridge.py).
 
 The key (never in the repository, never in a run's config.yaml):
 - ``links.signing_key_file``: a file holding 64 hex digits (the 32-byte key itself), or else one line of
