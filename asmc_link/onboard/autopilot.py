@@ -328,7 +328,7 @@ class Autopilot:
         sp = self.setpoint
         if st == FlightState.TAKEOFF:
             self._ramp_z = min(sp[0], self._ramp_z + self.climb_rate_m_s * self.dt_s)
-            if self._ramp_z >= sp[0] and abs(self.est.z_m - sp[0]) < 0.05:
+            if self._ramp_z >= sp[0] and self.est is not None and abs(self.est.z_m - sp[0]) < 0.05:
                 self.state = FlightState.FLYING
                 self.events.append(info("Takeoff complete"))
             v = self.climb_rate_m_s if self._ramp_z < sp[0] else 0.0
@@ -486,6 +486,7 @@ class Autopilot:
 
     def log_row(self) -> list[float]:
         est, ref, out = self.est, self.ref, self.out
+        assert est is not None  # a row is logged only after a tick
         return [self.t_s, float(self.state), ref.z[0], ref.phi[0], ref.theta[0], ref.psi[0], *est,
                 *out.u, *out.u_sat, *out.du, *out.delta1, *out.delta2, *out.s, *out.gain, *self.w]
 

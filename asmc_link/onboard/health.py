@@ -47,7 +47,7 @@ class SensorHealth:
         tick). Returns the reported transitions ("Sonar lost", "Sonar back", ...) or None (the usual case).
         Cheap on purpose (it runs in every 5 ms tick): unrolled, and the timeouts are scanned only once the
         earliest possible deadline has passed."""
-        self._out = None
+        self._out: list[str] | None = None
         lg, good, lost = self.last_good_s, self.good, self.lost
         if imu:
             lg[0] = t_s

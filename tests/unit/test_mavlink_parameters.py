@@ -69,10 +69,11 @@ def test_param_set_refused_echoes_the_value_in_force_and_says_why():
     assert v.param_id == "GF_ALT_MIN" and v.param_value == pytest.approx(0.1)
     assert ap.settings.min_altitude_m == 0.1
     (sev, text), = wire.texts
-    assert sev == M.MAV_SEVERITY_WARNING and text.startswith("GF_ALT_MIN unchanged: must be")
+    assert sev == M.MAV_SEVERITY_WARNING and text.startswith("GF_ALT_MIN unchanged: would make GF_ALT_MAX = 3 invalid")
     wire.clear()
     proto.on_set(from_gcs(_gcs.param_set_encode(1, 1, b"FS_GCS_ACTION", 7.0, M.MAV_PARAM_TYPE_REAL32)))
-    assert wire.texts == [(M.MAV_SEVERITY_WARNING, "FS_GCS_ACTION unchanged: must be 0 (none) or 1 (land)")]
+    assert wire.texts == [(M.MAV_SEVERITY_WARNING, "FS_GCS_ACTION unchanged: must be 0 (none) or 1 (land), got 7 "
+                                                   "(what GCS loss does while flying)")]
     assert ap.settings.failsafe_action == "land"
 
 
@@ -81,3 +82,20 @@ def test_the_reply_goes_to_everyone_from_component_1():
     proto.on_request_read(from_gcs(_gcs.param_request_read_encode(1, 1, b"TKO_ALT", -1)))
     (v,) = wire.messages("PARAM_VALUE")
     assert (v.get_srcSystem(), v.get_srcComponent()) == (1, M.MAV_COMP_ID_AUTOPILOT1)
+
+
+def test_names_are_exact_and_only_real32_is_taken():
+    """MAVLink param ids are exact: bytes after the terminating NUL make another name (pymavlink alone would cut
+    ``TKO_ALT\\0junk`` to TKO_ALT); lower case is another name; a PARAM_SET of another type is refused."""
+    ap, table, wire, proto = protocol()
+    before = table.value_at(table.index_of("TKO_ALT"))
+    for pid in (b"TKO_ALT\x00junk", b"tko_alt"):
+        proto.on_set(from_gcs(_gcs.param_set_encode(1, 1, pid, 0.6, M.MAV_PARAM_TYPE_REAL32)))
+    proto.on_request_read(from_gcs(_gcs.param_request_read_encode(1, 1, b"TKO_ALT\x00x", -1)))
+    assert wire.messages("PARAM_VALUE") == []
+    assert [t for _, t in wire.texts] == ["Unknown parameter TKO_ALT", "Unknown parameter tko_alt",
+                                          "Unknown parameter TKO_ALT"]
+    proto.on_set(from_gcs(_gcs.param_set_encode(1, 1, b"TKO_ALT", 0.6, M.MAV_PARAM_TYPE_INT32)))
+    (v,) = wire.messages("PARAM_VALUE")  # the value in force, unchanged, and the reason
+    assert v.param_value == before and "param_type" in wire.texts[-1][1]
+    assert table.value_at(table.index_of("TKO_ALT")) == before

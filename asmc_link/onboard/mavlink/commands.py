@@ -86,7 +86,7 @@ class CommandProtocol:
 
     def execute(self, command: int, p: Params, frame: int | None) -> tuple[Decision, list[bytes]]:
         """The decision and the messages to send after the ACK."""
-        cmd, none = self.commander, []
+        cmd, none = self.commander, list[bytes]()
         if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] == 1.0:
                 return cmd.arm(), none

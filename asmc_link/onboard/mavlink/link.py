@@ -94,7 +94,7 @@ class GcsLink:
         home = cfg["links"].get("home", {})
         home_t = (float(home.get("latitude_deg", 0.0)), float(home.get("longitude_deg", 0.0)),
                   float(home.get("altitude_amsl_m", 0.0)))
-        self.tick_stats = None  # the control loop's timing (controller.TickStats), for SYS_STATUS load
+        self.tick_stats: Any = None  # the control loop's timing (controller.TickStats), for SYS_STATUS load
         port = Port(self.mav, self._pack, self._send, self.statustext, wall_clock)
         self.port = port
         self.streams = Streams(port, autopilot.status, autopilot.prearm_ok, self._counts, home_t, self.sysid)

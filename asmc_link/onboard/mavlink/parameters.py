@@ -13,6 +13,29 @@ from asmc_link.onboard.params import ParamTable
 
 PARAM_BURST = 4
 PARAM_GAP_S = 0.002
+_ID_OFFSET = {M.MAVLINK_MSG_ID_PARAM_SET: 6, M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: 4}  # param_id in the payload
+
+
+def raw_param_id(m: Any) -> bytes:
+    """The 16 bytes of param_id as they came on the wire. pymavlink cuts the name at its first NUL, so
+    ``TKO_ALT\\0junk`` would pass as TKO_ALT: MAVLink names are exact, and bytes after the NUL make another name."""
+    msgbuf = m.get_msgbuf()
+    if not msgbuf:  # built here, never packed: nothing came on a wire
+        return b""
+    buf = bytes(msgbuf)
+    header = 10 if buf[0] == 0xFD else 6  # MAVLink 2 / 1
+    payload = buf[header:header + buf[1]].ljust(32, b"\x00")  # MAVLink 2 trims trailing zeros
+    off = _ID_OFFSET[m.get_msgId()]
+    return payload[off:off + 16]
+
+
+def _exact_name(m: Any) -> str | None:
+    """The parameter name, or None when bytes follow its terminating NUL (not a name of ours)."""
+    raw = raw_param_id(m)
+    name, _, rest = raw.partition(b"\x00")
+    if rest.strip(b"\x00"):
+        return None
+    return name.decode("ascii", "replace")
 
 
 class ParamProtocol:
@@ -58,6 +81,8 @@ class ParamProtocol:
 
     def on_request_read(self, m: Any) -> None:
         i = self._lookup(m.param_id, m.param_index)
+        if m.param_index < 0 and _exact_name(m) is None:
+            i = None
         if i is None:
             what = m.param_id if m.param_index < 0 else f"#{m.param_index}"
             self.port.statustext(f"Unknown parameter {what}", M.MAV_SEVERITY_WARNING)
@@ -65,11 +90,11 @@ class ParamProtocol:
         self.port.send(self._value(i))
 
     def on_set(self, m: Any) -> None:
-        i = self._lookup(m.param_id, -1)
+        i = self._lookup(m.param_id, -1) if _exact_name(m) is not None else None
         if i is None:
             self.port.statustext(f"Unknown parameter {m.param_id}", M.MAV_SEVERITY_WARNING)
             return
-        reason = self.table.set_at(i, m.param_value)
+        reason = self.table.set_at(i, m.param_value, param_type=m.param_type)
         self.port.send(self._value(i))
         if reason is not None:
             self.port.statustext(f"{self.table.name_at(i)} unchanged: {reason}", M.MAV_SEVERITY_WARNING)
