@@ -1,6 +1,6 @@
 """Shared test helpers: free loopback ports, flying real sessions through `asmc-gcs fly`, and a pymavlink ground
-station with a real-time controller + simulator pair (`vehicle_gcs`, for tests/test_gcs_link.py and
-tests/test_qgc_like.py)."""
+station with a real-time controller + simulator pair (`vehicle_gcs`, for tests/system/test_gcs_link.py and
+tests/interop/test_qgc_like.py)."""
 
 from __future__ import annotations
 
@@ -73,7 +73,7 @@ def run_dir_of():
     return _get
 
 
-# ---- a ground station and a vehicle in real time (tests/test_gcs_link.py, tests/test_qgc_like.py) ----------
+# ---- a ground station and a vehicle in real time (tests/system/test_gcs_link.py, tests/interop/test_qgc_like.py)
 
 SYSID = 1
 

@@ -65,7 +65,7 @@ def _engine_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, help="LocalCluster workers (default: the machine's cores)")
     p.add_argument("--in-process", action="store_true",
                    help="fly each flight in one process (no sockets; faster, metrics within the tolerance of "
-                        "tests/test_campaign.py) instead of the two processes over UDP")
+                        "tests/system/test_campaign.py) instead of the two processes over UDP")
     p.add_argument("--retries", type=int, default=1, help="retries of a flight task that raised (default 1)")
     p.add_argument("--flight-timeout", type=float, metavar="S", help="wall seconds before a flight counts as "
                                                                      "a timeout (default 30 + its duration)")

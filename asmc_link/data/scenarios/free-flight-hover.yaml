@@ -12,7 +12,7 @@
 #   (Forster 2015, "System Identification of the Crazyflie 2.0 Nano Quadrocopter"), times
 #   (kt_mambo / kt_cf) / (d_mambo / d_cf) = (4.72e-8 / 2.3e-8) / 1.451 = 1.414: blade-element theory gives
 #   thrust ~ rho A (w R)^2 and H force ~ rho A (w R) v, so k_d / kt ~ 1 / R, R taken proportional to d.
-# Terminal speed at 0.3 rad of tilt holding altitude: 3.38 m/s (tests/test_navigation_core.py).
+# Terminal speed at 0.3 rad of tilt holding altitude: 3.38 m/s (tests/unit/test_navigation_core.py).
 vehicle:
   profile: mambo
 

@@ -1,7 +1,7 @@
 """The altitude geofence as a failsafe, through the real processes: an upward push the controller cannot hold
 carries the vehicle above GF_ALT_MAX + GF_ALT_MARGIN; with FS_FENCE_ACTION land the vehicle lands and disarms,
 with none it says so once and keeps flying. Commands and setpoints outside the fence are denied elsewhere
-(tests/test_gcs_link.py); this is the breach of a fence nobody commanded it through."""
+(tests/system/test_gcs_link.py); this is the breach of a fence nobody commanded it through."""
 
 from __future__ import annotations
 

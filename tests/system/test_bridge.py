@@ -31,7 +31,7 @@ from gcs.station.client import (
 )
 from gcs.testkit import free_tcp_port
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 VEHICLE = "mambo1"
 
 

@@ -20,7 +20,7 @@ from pymavlink import mavutil
 
 from gcs.testkit import free_tcp_port, free_udp_port, start_fleet, wait_until
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ALT_TOL_M = 0.06
 
 

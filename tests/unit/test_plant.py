@@ -14,7 +14,7 @@ from asmc_link.common.vehicle import VehicleParams
 from sitl.disturbances import Disturbance, DisturbanceConfig
 from sitl.plant import Plant, derivative
 
-DEFAULTS = yaml.safe_load((Path(__file__).parents[1] / "asmc_link" / "data" / "defaults.yaml").read_text())
+DEFAULTS = yaml.safe_load((Path(__file__).parents[2] / "asmc_link" / "data" / "defaults.yaml").read_text())
 PAPER = VehicleParams.from_dict("paper", DEFAULTS["vehicle"]["profiles"]["paper"])
 MAMBO = VehicleParams.from_dict("mambo", DEFAULTS["vehicle"]["profiles"]["mambo"])
 G = PAPER.g_m_s2

@@ -30,7 +30,7 @@ from sitl.sensors import (
     pressure_to_altitude_m,
 )
 
-DEFAULTS = yaml.safe_load((Path(__file__).parents[1] / "asmc_link" / "data" / "defaults.yaml").read_text())
+DEFAULTS = yaml.safe_load((Path(__file__).parents[2] / "asmc_link" / "data" / "defaults.yaml").read_text())
 PAPER = VehicleParams.from_dict("paper", DEFAULTS["vehicle"]["profiles"]["paper"])
 S = DEFAULTS["sensors"]
 IMU = ImuConfig.from_dict(S["imu"])

@@ -30,7 +30,7 @@ pytestmark = pytest.mark.faults  # python -m pytest -m faults: the whole fault-i
 
 pytest.importorskip("cryptography")
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CLIENTS = ("mambo1", "mambo2", "gcs", "gcs-ro")
 
 

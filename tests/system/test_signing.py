@@ -3,8 +3,8 @@
 A rejected frame gets no answer, so "rejected" is shown by ordering, not by waiting: the hostile frame is sent
 first, then a signed probe from the ground station; the vehicle serves its socket in order, so once the probe's
 COMMAND_ACK is back the hostile frame was handled, and no ACK for it came and the state did not change.
-Tests that run the vehicle: tests/test_gcs_link.py::test_signed_link_rejects_unsigned_commands (the basic
-case) and tests/test_bridge.py::test_signed_link_needs_the_key (a bridge without the key) cover the rest.
+Tests that run the vehicle: tests/system/test_gcs_link.py::test_signed_link_rejects_unsigned_commands (the basic
+case) and tests/system/test_bridge.py::test_signed_link_needs_the_key (a bridge without the key) cover the rest.
 """
 
 from __future__ import annotations
@@ -19,10 +19,9 @@ import sys
 import threading
 
 import pytest
-from conftest import free_udp_port, read_stats
+from conftest import SYSID, Gcs, Vehicle, free_udp_port, read_stats
 from pymavlink import mavutil
 from test_bridge import Procs, free_tcp_port, vehicle_args, wait_vehicle, zcfg
-from test_gcs_link import SYSID, Gcs, Vehicle
 
 from asmc_link.common.config import ConfigError, load_config
 from asmc_link.common.mavio import RxStats, new_mav, pack, parse_datagram

@@ -510,7 +510,7 @@ def test_setpoint_and_param_flood_is_served_and_bounded(hover):
 
 
 def _bench_load():
-    path = Path(__file__).resolve().parents[1] / "bench" / "bench_load.py"
+    path = Path(__file__).resolve().parents[2] / "bench" / "bench_load.py"
     spec = importlib.util.spec_from_file_location("bench_load", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
