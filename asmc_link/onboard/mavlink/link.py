@@ -22,16 +22,14 @@ Signing (asmc_link/common/signing.py): with a key (links.signing_key_file, else 
     (default RADIO_STATUS; never a command, setpoint or PARAM_SET). Rejected frames are dropped and counted in
     SYS_STATUS errors_count3 (GCS bad frames) and by cause (unsigned, bad signature, replay, too old) in the
     controller's stats line (signing_*).
-What QGroundControl needs (tests/interop/test_qgc_like.py follows its source; each request is resent at most
-    3 times, 3 s apart, and everything is answered at once, so its initial connect never waits on a timeout):
-    AUTOPILOT_VERSION by REQUEST_MESSAGE (or 520), PROTOCOL_VERSION by REQUEST_MESSAGE 300 (or 519), a definite non-ACCEPTED ACK for
-    AVAILABLE_MODES (so QGC shows the modes as Custom:0x<FlightState>), COMPONENT_METADATA and
-    COMPONENT_INFORMATION (no metadata: no FTP download follows), PARAM_REQUEST_LIST to component 0 with no gap
-    over 3 s, MISSION_COUNT with the mission_type asked for. Instruments: HEARTBEAT from component 1, SYS_STATUS,
-    ATTITUDE_QUATERNION, ALTITUDE, GLOBAL_POSITION_INT, VFR_HUD, EXTENDED_SYS_STATE, HOME_POSITION (streams.py).
-    QGC's generic firmware plugin arms and disarms (400) but offers no guided takeoff or land; 22 and 21 work when
-    sent.
-"""
+What QGroundControl needs (tests/interop/test_qgc_like.py follows its source; each request is resent at most 3
+    times, 3 s apart, and everything is answered at once, so its initial connect never waits on a timeout):
+    AUTOPILOT_VERSION by REQUEST_MESSAGE (or 520), PROTOCOL_VERSION by REQUEST_MESSAGE 300 (or 519), a definite non-
+    ACCEPTED ACK for AVAILABLE_MODES (so QGC shows the modes as Custom:0x<FlightState>), COMPONENT_METADATA and
+    COMPONENT_INFORMATION (no metadata: no FTP download follows), PARAM_REQUEST_LIST to component 0 with no gap over 3
+    s, MISSION_COUNT with the mission_type asked for. Instruments: HEARTBEAT from component 1, SYS_STATUS,
+    ATTITUDE_QUATERNION, ALTITUDE, GLOBAL_POSITION_INT, VFR_HUD, EXTENDED_SYS_STATE, HOME_POSITION (streams.py). QGC's
+    generic firmware plugin arms and disarms (400) but offers no guided takeoff or land; 22 and 21 work when sent. """
 
 from __future__ import annotations
 
