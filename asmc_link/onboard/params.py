@@ -179,6 +179,27 @@ def _meta(name: str, key: str) -> ParamMeta:
                      rule.description, rule.reason)
 
 
+def meta_by_name(cfg: dict) -> dict[str, ParamMeta]:
+    """Every parameter name the vehicle can have (each registered controller's gains and the settings) with its
+    metadata, from the configuration alone: what a ground station shows beside PARAM_VALUE (QGC reads the same
+    from parameter metadata), without a vehicle."""
+    out = {name: _meta(name, key) for name, _attr, key in SETTINGS_PARAMS}
+    for kind, section in cfg["controller"].items():
+        channels = section.get("channels") if isinstance(section, dict) else None
+        if not isinstance(channels, dict):
+            continue
+        for ch, gains in channels.items():
+            if ch not in CHANNEL_TAGS or not isinstance(gains, dict):
+                continue
+            for gain in gains:
+                try:
+                    name = gain_param_name(kind, ch, gain)
+                except ValueError:
+                    continue
+                out[name] = _meta(name, gain_key(kind, ch, gain))
+    return out
+
+
 @dataclass
 class _Param:
     name: str

@@ -455,7 +455,7 @@ def cmd_param_list(args):
     with ground_station(args) as gs:
         v = pick_vehicle(gs, args)
         params = gs.param_list(v, timeout=args.timeout or 30.0)
-    params = [_shortest(p) for p in params]
+    params = _with_meta([_shortest(p) for p in params])
     if args.filter:
         params = [p for p in params if p["name"].startswith(args.filter)]
     if args.json:
@@ -465,13 +465,40 @@ def cmd_param_list(args):
     from rich.table import Table
 
     t = Table(title=f"{v}: {len(params)} parameters")
-    for col in ("index", "name", "value", "type"):
+    for col in ("index", "name", "value", "units", "range", "description"):
         t.add_column(col)
     for p in params:
-        t.add_row(str(p.get("index")), p["name"], f"{p['value']:.6g}" if isinstance(p["value"], float)
-                  else str(p["value"]), p.get("type_name") or "")
+        value = f"{p['value']:.6g}" if isinstance(p["value"], float) else str(p["value"])
+        m = p.get("meta") or {}
+        if m.get("values") and isinstance(p["value"], (int, float)) and float(p["value"]).is_integer():
+            k = int(p["value"])
+            value += f" ({m['values'][k]})" if 0 <= k < len(m["values"]) else ""
+        t.add_row(str(p.get("index")), p["name"], value, m.get("units", ""), m.get("range", ""),
+                  m.get("description", ""))
     Console().print(t)
     return 0
+
+
+def _with_meta(params: list[dict]) -> list[dict]:
+    """Units, range, description and enum values beside each PARAM_VALUE, from the rule table (MAVLink carries
+    none of it: QGC reads it from metadata files)."""
+    from asmc_link.common.config import load_config
+    from asmc_link.common.rules import bounds_text  # noqa: F401  (the same text the vehicle's refusals use)
+    from asmc_link.onboard.params import meta_by_name
+
+    metas = meta_by_name(load_config())
+    out = []
+    for p in params:
+        m = metas.get(p.get("name", ""))
+        if m is None:
+            out.append(p)
+            continue
+        lo = "" if m.min is None else ("(" if m.min_open else "[") + f"{m.min:g}"
+        hi = "" if m.max is None else f"{m.max:g}" + (")" if m.max_open else "]")
+        rng = f"{lo}, {hi}" if lo or hi else ""
+        out.append({**p, "meta": {"units": m.units, "range": rng, "description": m.description,
+                                  "reason": m.reason, "values": list(m.values)}})
+    return out
 
 
 def _shortest(p: dict) -> dict:
