@@ -2,7 +2,8 @@
 and the true result; a non-accepted one also gets a STATUSTEXT with the reason (the vehicle's) and has changed
 nothing. 400 arm/disarm (force 21196), 22 takeoff (param7 m; NaN: TKO_ALT; COMMAND_INT: global frames relative
 to home), 21 land, 300 mission start, 176 set mode (base mode with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom mode
-= FlightState number), 511 set / 510 get message interval, 512 request message, 520 autopilot capabilities, 519
+= FlightState number), 511 set (the granted interval, capped by the streams, in the ACK's result_param2 and
+a MESSAGE_INTERVAL after it) / 510 get message interval, 512 request message, 520 autopilot capabilities, 519
 protocol version, 410 home position; anything else UNSUPPORTED. A REQUEST_MESSAGE denial is INFO, not WARNING
 (QGroundControl asks for several on every connect and reads texts of NOTICE and above aloud). A COMMAND_LONG
 retry (same command and params, confirmation > 0) and an identical COMMAND_INT within DUP_WINDOW_S of wall time
@@ -70,7 +71,8 @@ class CommandProtocol:
             return
         decision, after = self.execute(command, params, frame)
         result, reason = decision
-        ack = port.pack(port.mav.command_ack_encode(command, result, 0, 0, src[0], src[1]))
+        param2 = self.streams.granted_us if command == M.MAV_CMD_SET_MESSAGE_INTERVAL and result == ACCEPTED else 0
+        ack = port.pack(port.mav.command_ack_encode(command, result, 0, param2, src[0], src[1]))
         self._last[src] = (kind, command, key_params, ack, now)
         port.send(ack)
         for b in after:
@@ -109,7 +111,7 @@ class CommandProtocol:
             return cmd.set_mode(p[0], p[1], p[2]), none
         streams, t_us = self.streams, self._t_us()
         if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return streams.set_interval(p[0], p[1]), none
+            return streams.set_interval(p[0], p[1])  # (the granted interval: the ACK's result_param2)
         if command == M.MAV_CMD_GET_MESSAGE_INTERVAL:
             return streams.get_interval(p[0])
         if command == M.MAV_CMD_REQUEST_MESSAGE:

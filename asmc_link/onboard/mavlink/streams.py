@@ -17,11 +17,26 @@ load = the longest control-loop iteration since the last SYS_STATUS over the con
 fly (QGC) = PREARM_CHECK enabled and healthy, and every enabled sensor healthy: the optical flow is not enabled
 below its range (autopilot.QUIET_ALT_M), where it has nothing to measure. No battery is modelled: SYS_STATUS
 carries MAVLink's unknown markers.
+
+Unencodable values never raise (a gain of 1e9 drove s_z to -7.7e5 and beyond float32, a NaN reached an integer
+field): every streamed frame is packed through `Streams.pack_safe`, which on OverflowError / struct.error clamps
+float fields to +-FLT_MAX and integer fields to their type's range and packs again (`encode_clamped`); a builder
+that cannot make its message at all (NaN into an integer) drops that message (`encode_dropped`). Both are counted
+in the controller's stats line and said once per message by a STATUSTEXT warning ("Telemetry: ..."). The
+integer conversions of SERVO_OUTPUT_RAW and VFR_HUD clamp themselves (NaN: the field's neutral value).
+
+Rates are capped as PX4 caps them (MAV_CMD_SET_MESSAGE_INTERVAL is accepted, the interval granted may be longer):
+no stream faster than MAX_STREAM_HZ (200 Hz, the default control rate: telemetry is built once per control step,
+a shorter interval only repeats the same sample), and all streams together within TELEMETRY_BUDGET_FPS frames per
+second of vehicle time (a NAMED_VALUE_FLOAT burst counts 16). The ACK is ACCEPTED with the granted interval in
+result_param2 (us), followed by a MESSAGE_INTERVAL with it, and GET_MESSAGE_INTERVAL reports it.
 """
 
 from __future__ import annotations
 
 import math
+import struct
+import sys
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -62,6 +77,14 @@ DEFAULT_INTERVALS_US = {
 TARGET_POS_MASK = 0b101111011011
 TARGET_ATT_MASK = 0b01000111  # attitude only: no body rates, no thrust
 SENSOR_FRESH_US = 500_000
+MAX_STREAM_HZ = 200.0
+MIN_INTERVAL_US = int(1e6 / MAX_STREAM_HZ)
+TELEMETRY_BUDGET_FPS = 1200.0  # frames/s of vehicle time, all streams: the defaults are ~314, 3.8x headroom
+FRAMES_PER_MESSAGE = {M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 4 * 4}  # one message id, 16 frames a burst
+FLT_MAX = 3.4028234663852886e38
+_INT_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767), "uint16_t": (0, 65535),
+               "int32_t": (-(1 << 31), (1 << 31) - 1), "uint32_t": (0, (1 << 32) - 1),
+               "int64_t": (-(1 << 63), (1 << 63) - 1), "uint64_t": (0, (1 << 64) - 1)}
 
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
            | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_LASER_POSITION)
@@ -79,6 +102,42 @@ LANDED_STATE = {
     FlightState.FAILSAFE: M.MAV_LANDED_STATE_LANDING,
 }
 Target = tuple[float, float, float, float, float]  # altitude, climb rate, roll, pitch, yaw
+
+
+def clamp_int(v: float, lo: int, hi: int, nan: int) -> int:
+    """round(v) within [lo, hi]; `nan` for NaN (an integer field cannot carry it)."""
+    if v != v:
+        return nan
+    if v >= hi:
+        return hi
+    if v <= lo:
+        return lo
+    return int(round(v))
+
+
+def _clamped_value(v: Any, ftype: str) -> Any:
+    if isinstance(v, float):
+        if ftype in ("float", "double"):
+            return v if v != v or -FLT_MAX <= v <= FLT_MAX or ftype == "double" else math.copysign(FLT_MAX, v)
+        lo, hi = _INT_RANGES.get(ftype, (0, 0))
+        return clamp_int(v, lo, hi, 0)
+    if isinstance(v, int) and ftype in _INT_RANGES:
+        lo, hi = _INT_RANGES[ftype]
+        return min(hi, max(lo, v))
+    if isinstance(v, int) and ftype == "float":
+        return float(max(-FLT_MAX, min(FLT_MAX, v)))
+    return v
+
+
+def clamp_fields(msg: Any) -> None:
+    """Every field of `msg` made encodable in place: floats within +-FLT_MAX (NaN stays: a float field carries
+    it), integers within their type's range."""
+    for name, ftype, n in zip(msg.fieldnames, msg.fieldtypes, msg.array_lengths, strict=True):
+        v = getattr(msg, name)
+        if n and isinstance(v, (list, tuple)):
+            setattr(msg, name, [_clamped_value(x, ftype) for x in v])
+        else:
+            setattr(msg, name, _clamped_value(v, ftype))
 
 
 # ---- one function per message ------------------------------------------------------------------------------
@@ -226,8 +285,13 @@ def extended_sys_state(mav: Any, st: VehicleStatus) -> Any:
     return mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, LANDED_STATE[st.state])
 
 
+def _pwm(m: float) -> int:
+    v = 1000.0 + 1000.0 * m
+    return int(v) if 0.0 <= v <= 65535.0 else (65535 if v > 65535.0 else 0)  # NaN and below: 0 (no output)
+
+
 def servo_output(mav: Any, st: VehicleStatus, t_us: int) -> list[Any]:
-    pwm = [int(1000 + 1000 * m) for m in st.motors_norm] + [0] * 12
+    pwm = [_pwm(m) for m in st.motors_norm] + [0] * 12
     return [mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm[:8], *pwm[8:16])]
 
 
@@ -249,9 +313,9 @@ def vfr_hud(mav: Any, st: VehicleStatus, home: Home) -> list[Any]:
         return []
     _, _, vx, vy = st.horizontal
     gs = math.hypot(vx, vy)
-    hdg = int(round(math.degrees(est.psi_rad))) % 360
-    thr = int(round(100.0 * sum(st.motors_norm) / 4.0))
-    return [mav.vfr_hud_encode(gs, gs, hdg, max(0, min(100, thr)), home[2] + est.z_m, est.vz_m_s)]
+    hdg = clamp_int(math.degrees(est.psi_rad) if abs(est.psi_rad) < 1e6 else 0.0, -(1 << 20), 1 << 20, 0) % 360
+    thr = clamp_int(100.0 * sum(st.motors_norm) / 4.0, 0, 100, 0)
+    return [mav.vfr_hud_encode(gs, gs, hdg, thr, home[2] + est.z_m, est.vz_m_s)]
 
 
 def position_target(mav: Any, t_us: int, target: Target) -> Any:
@@ -286,6 +350,10 @@ class Streams:
         self.heartbeat_wall_s = 0.0  # wall time of the last HEARTBEAT built
         self.window_max_load: Callable[[], int] = lambda: 0  # SYS_STATUS load (the controller's tick timing)
         self._drop_prev = (0, 0)
+        self.encode_clamped = 0  # frames packed after clamping a field (module docstring)
+        self.encode_dropped = 0  # messages dropped: their builder could not make them
+        self._encode_reported: set[int] = set()
+        self.granted_us = 0  # the interval the last SET_MESSAGE_INTERVAL got (its ACK's result_param2)
         mav, home_ = port.mav, home
         self._builders: dict[int, Callable[[VehicleStatus, int], list[Any]]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
@@ -327,13 +395,52 @@ class Streams:
     def has(self, mid: int) -> bool:
         return mid in self._builders
 
+    def _encode_failed(self, mid: int, what: str) -> None:
+        if mid not in self._encode_reported:  # once per message id: a diverging gain fails every burst
+            self._encode_reported.add(mid)
+            text = f"Telemetry: {what} in message {mid}"
+            print(f"asmc-controller: {text}", file=sys.stderr, flush=True)
+            self.port.statustext(text, M.MAV_SEVERITY_WARNING)
+
+    def pack_safe(self, packer: Callable[[Any], bytes], msg: Any, mid: int) -> bytes | None:
+        """`packer(msg)`; a field it cannot encode (beyond float32, an integer out of range) is clamped and the
+        frame packed again, counted; None (counted) if even that fails. The packers raise before they advance
+        the sequence number, so a failed attempt costs no sequence gap."""
+        try:
+            return packer(msg)
+        except (OverflowError, struct.error, ValueError, TypeError):
+            pass
+        try:
+            clamp_fields(msg)
+            buf = packer(msg)
+        except (OverflowError, struct.error, ValueError, TypeError):
+            self.encode_dropped += 1
+            self._encode_failed(mid, "unencodable value, frame dropped")
+            return None
+        self.encode_clamped += 1
+        self._encode_failed(mid, "value beyond its field clamped")
+        return buf
+
     def build(self, mid: int, t_us: int) -> list[bytes]:
-        """Message `mid` now, packed ([] without an estimate for the estimate's messages)."""
-        msgs = self._builders[mid](self._status(), t_us)
+        """Message `mid` now, packed ([] without an estimate for the estimate's messages, or when its values
+        cannot be encoded at all: counted in encode_dropped)."""
+        try:
+            msgs = self._builders[mid](self._status(), t_us)
+        except (OverflowError, ValueError, TypeError, ArithmeticError):  # NaN or inf into an integer
+            self.encode_dropped += 1
+            self._encode_failed(mid, "unencodable value, message dropped")
+            return []
         if mid == M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:  # a burst of 16: one signing timestamp refresh less each
             mav = self.port.mav
-            return [pack(mav, m) for m in msgs]
-        return [self.port.pack(m) for m in msgs]
+            packer: Callable[[Any], bytes] = lambda m: pack(mav, m)  # noqa: E731
+        else:
+            packer = self.port.pack
+        out = []
+        for m in msgs:
+            b = self.pack_safe(packer, m, mid)
+            if b is not None:
+                out.append(b)
+        return out
 
     def emit_due(self, t_us: int) -> None:
         """Send every stream due at t_us and schedule its next time."""
@@ -353,21 +460,44 @@ class Streams:
             self.port.send(b)
 
     # ---- MAV_CMD_SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE ---------------------------
-    def set_interval(self, mid: float, interval_us: float) -> Decision:
+    def frames_per_s(self, skip: int | None = None) -> float:
+        """Frames per second of vehicle time the streams send now (all but `skip`)."""
+        return sum(FRAMES_PER_MESSAGE.get(mid, 1) * 1e6 / iv for mid, iv in self.intervals_us.items()
+                   if iv > 0 and mid != skip)
+
+    def granted_interval(self, mid: int, interval_us: float) -> int | None:
+        """The interval a request for `interval_us` gets: at least MIN_INTERVAL_US and long enough for all the
+        streams to stay within TELEMETRY_BUDGET_FPS; None when the budget leaves this stream not even 1 Hz."""
+        left = TELEMETRY_BUDGET_FPS - self.frames_per_s(skip=mid)
+        frames = FRAMES_PER_MESSAGE.get(mid, 1)
+        if left < frames:  # less than one message a second left
+            return None
+        return max(MIN_INTERVAL_US, int(interval_us), math.ceil(frames * 1e6 / left))
+
+    def set_interval(self, mid: float, interval_us: float) -> tuple[Decision, list[bytes]]:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: the decision, with the granted interval (capped: module docstring) in
+        result_param2, and a MESSAGE_INTERVAL saying it."""
         if not finite(mid) or int(mid) not in self._builders:
-            return Decision(DENIED, f"message {mid:g} not available")
+            return Decision(DENIED, f"message {mid:g} not available"), []
         mid = int(mid)
         if not finite(interval_us) or (interval_us < 0 and interval_us != -1):
-            return Decision(DENIED, "interval must be -1, 0 or > 0 us")
+            return Decision(DENIED, "interval must be -1, 0 or > 0 us"), []
         if interval_us == -1:
             self.intervals_us[mid] = 0
-        elif interval_us == 0:
-            self.intervals_us[mid] = DEFAULT_INTERVALS_US[mid]
         else:
-            self.intervals_us[mid] = max(1, int(interval_us))
+            want = DEFAULT_INTERVALS_US[mid] if interval_us == 0 else max(1, int(interval_us))
+            if want > 0:
+                granted = self.granted_interval(mid, want)
+                if granted is None:
+                    return Decision(TEMPORARILY_REJECTED, f"telemetry budget of {TELEMETRY_BUDGET_FPS:g} frames/s "
+                                    "used by the other streams"), []
+                want = granted
+            self.intervals_us[mid] = want
         self._due_us[mid] = 0
         self.next_us = 0
-        return Decision(ACCEPTED)
+        iv = self.intervals_us[mid]
+        self.granted_us = iv if iv > 0 else -1
+        return Decision(ACCEPTED), [self.interval_msg(mid)]
 
     def interval_msg(self, mid: int) -> bytes:
         """MESSAGE_INTERVAL for mid: 0 not available, -1 not streamed."""
