@@ -6,6 +6,10 @@ the simulator set it from `run.log_flush_ms` (100 ms) of *simulated* time at the
 `kill -9` loses at most 100 ms of flight, in lockstep as in real time (in lockstep that is a few ms of wall
 time). A partial trailing record (killed mid-write) is ignored by the reader; `binlog_info` says how many
 whole rows there are, the last `t_s` and how many bytes of a cut record were dropped.
+A logging failure never stops the process that logs (a full disk, EIO, a log path on /dev/full): the first
+OSError (at open, a header or a flush) is kept in `error`, said once on stderr, and the writer stops writing; the
+rows it could not write are counted in `rows_lost` and the flight goes on (the controller also sends a
+STATUSTEXT). What reached the file stays readable: a cut last record is dropped by the reader.
 Formatting floats as CSV text in the loop would cost more than the whole control law; `gcs` turns these logs
 into `telemetry.csv` after the flight.
 """
@@ -14,7 +18,9 @@ from __future__ import annotations
 
 import json
 import struct
+import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -22,34 +28,78 @@ MAGIC = b"ASMCLOG1 "
 
 
 class BinLogWriter:
-    """Append rows of floats; `write_row` costs about a microsecond."""
+    """Append rows of floats; `write_row` costs about a microsecond. Never raises OSError (module docstring)."""
 
-    def __init__(self, path: str | Path, columns: list[str], flush_rows: int = 20):
+    def __init__(self, path: str | Path, columns: list[str], flush_rows: int = 20, who: str = "binlog"):
         self.columns = list(columns)
+        self.path = str(path)
+        self.who = who
         self._struct = struct.Struct(f"<{len(self.columns)}d")
-        self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
-        self._file.write(MAGIC + json.dumps(self.columns).encode() + b"\n")
-        self._file.flush()
         self._buf: list[bytes] = []
         self._flush_rows = max(1, int(flush_rows))
         self.rows = 0
+        self.rows_lost = 0  # rows dropped after a write error
+        self.errors = 0  # OSErrors met (the writer stops at the first)
+        self.error: OSError | None = None
+        self._file: Any = None
+        try:
+            self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
+            self._file.write(MAGIC + json.dumps(self.columns).encode() + b"\n")
+            self._file.flush()
+        except OSError as e:
+            self._failed(e)
+
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
+
+    def _failed(self, e: OSError) -> None:
+        self.errors += 1
+        if self.error is None:
+            self.error = e
+            print(f"{self.who}: cannot write the log {self.path}: {e.strerror or e}; going on without it",
+                  file=sys.stderr, flush=True)
+        self.rows_lost += len(self._buf)
+        self._buf.clear()
+        f, self._file = self._file, None
+        if f is not None:
+            try:
+                f.close()
+            except OSError:
+                pass
 
     def write_row(self, row) -> None:
-        self._buf.append(self._struct.pack(*row))
         self.rows += 1
+        if self._file is None:
+            self.rows_lost += 1
+            return
+        self._buf.append(self._struct.pack(*row))
         if len(self._buf) >= self._flush_rows:
             self.flush()
 
     def flush(self) -> None:
-        if self._buf and not self._file.closed:
-            self._file.write(b"".join(self._buf))
-            self._file.flush()
+        if self._buf and self._file is not None:
+            try:
+                self._file.write(b"".join(self._buf))
+                self._file.flush()
+            except OSError as e:
+                self._failed(e)
+                return
             self._buf.clear()
 
     def close(self) -> None:
-        if not self._file.closed:
+        if self._file is not None:
             self.flush()
-            self._file.close()
+            f, self._file = self._file, None
+            if f is not None:
+                try:
+                    f.close()
+                except OSError as e:  # the last buffered bytes
+                    self._failed(e)
+
+    def as_dict(self) -> dict[str, int]:
+        """log_rows, log_rows_lost, log_errors (the stats line)."""
+        return {"log_rows": self.rows, "log_rows_lost": self.rows_lost, "log_errors": self.errors}
 
 
 def _parse(path: str | Path) -> tuple[list[str], np.ndarray, int]:
@@ -86,8 +136,6 @@ def binlog_info(path: str | Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     """`python -m asmc_link.common.binlog FILE...`: one JSON line per log (rows, last t_s, cut bytes); status 1 if
     one is unreadable."""
-    import sys
-
     status = 0
     for path in (sys.argv[1:] if argv is None else argv):
         try:

@@ -8,6 +8,11 @@ SIGTERM and SIGINT end the loop cleanly: the logs are closed and the sockets fre
 Each iteration (control law, answer, log row, GCS link) is timed (`TickStats`): the exit `stats` line carries
 tick_mean_us, tick_p99_us, tick_max_us and tick_over (iterations longer than the control period), and
 SYS_STATUS.load the longest iteration of the last second over the period.
+
+A log that cannot be written (full disk, EIO, `--log /dev/full`) never stops the loop: the writer stops, counts
+the rows it lost (stats `log_errors`, `log_rows_lost`) and the controller says it once by a STATUSTEXT warning
+("Onboard log failed: ..."); the vehicle flies on. Telemetry that cannot be encoded is counted in the stats
+line too (`encode_clamped`, `encode_dropped`: mavlink/streams.py).
 """
 
 from __future__ import annotations
@@ -20,11 +25,13 @@ import time
 from asmc_link.common import config as cfgmod
 from asmc_link.common.binlog import BinLogWriter
 from asmc_link.common.cli import add_config_args, config_from_args
+from asmc_link.common.mavio import mavlink
 from asmc_link.onboard.autopilot import LOG_COLUMNS, Autopilot
 from asmc_link.onboard.hil_link import HilLink
 from asmc_link.onboard.mavlink import GcsLink
 
 IDLE_POLL_S = 0.05
+M_WARNING = mavlink.MAV_SEVERITY_WARNING
 
 
 class TickStats:
@@ -97,7 +104,8 @@ def run(cfg: dict, log_path: str | None) -> int:
     ticks = TickStats(1.0 / run_cfg["control_rate_hz"])
     gcs.tick_stats = ticks
     flush_rows = max(1, int(run_cfg["log_flush_ms"] / 1000.0 * run_cfg["control_rate_hz"]))
-    log = BinLogWriter(log_path, LOG_COLUMNS, flush_rows) if log_path else None
+    log = BinLogWriter(log_path, LOG_COLUMNS, flush_rows, who="asmc-controller") if log_path else None
+    log_reported = log is None
     signal.signal(signal.SIGTERM, _raise_stop)
     signal.signal(signal.SIGINT, _raise_stop)
     print(f"asmc-controller: {ports['name']} sysid {ports['sysid']} HIL udp:{host}:{hil.port} "
@@ -124,6 +132,10 @@ def run(cfg: dict, log_path: str | None) -> int:
             answer(step.time_usec, motors, ap.armed)
             if write is not None:
                 write(ap.log_row())
+                if not log_reported and log.error is not None:  # type: ignore[union-attr]
+                    log_reported = True
+                    gcs.statustext(f"Onboard log failed: {log.error.strerror or log.error}"[:100],  # type: ignore
+                                   M_WARNING)
             on_tick(step)
             add_tick(clock() - t0)
     except _Stop:
@@ -140,7 +152,9 @@ def run(cfg: dict, log_path: str | None) -> int:
         if gcs.signing is not None:  # what MAVLink signing let in and kept out, by cause
             gcs_counts.update(gcs.signing.stats.as_dict("signing_"))
         counts = {**hil.stats.as_dict(), **hil.rx.as_dict(), **gcs_counts, **ticks.as_dict(),
-                  **ap.estimator.counters, **ap.health.counts, "coasted_steps": ap.coasted_steps}
+                  **ap.estimator.counters, **ap.health.counts, "coasted_steps": ap.coasted_steps,
+                  "encode_clamped": gcs.streams.encode_clamped, "encode_dropped": gcs.streams.encode_dropped,
+                  **(log.as_dict() if log is not None else {})}
         print("stats " + " ".join(f"{k}={v}" for k, v in counts.items()), file=sys.stderr, flush=True)
 
 
