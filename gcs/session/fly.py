@@ -138,8 +138,8 @@ def write_results(cfg: dict, run_dir: Path, result: dict) -> None:
             metrics["error"] = result.get("error")
         telemetry.write_metrics(metrics, run_dir / "metrics.json")
         result["metrics"] = metrics
-    except (OSError, ValueError, KeyError, IndexError) as e:
-        result["telemetry_error"] = str(e)
+    except Exception as e:  # any log it cannot read (a full disk, a cut or empty log): outcome.json all the same
+        result["telemetry_error"] = f"{type(e).__name__}: {e}" if not isinstance(e, (OSError, ValueError)) else str(e)
         if result["status"] == 0:
             result.update(status=1, error=f"could not build telemetry: {e}")
     write_outcome(run_dir, result)
