@@ -67,7 +67,26 @@ from asmc_link.common import config as cfgmod
 from asmc_link.common.cli import add_config_args, config_from_args
 from asmc_link.common.signing import key_from_config
 
-N_WORKERS = 4
+CMD_WORKERS = 2  # commands, setpoints, stream-rate requests
+PARAM_WORKERS = 2  # parameter reads, sets and lists: a flood of slow ones cannot starve a command
+N_WORKERS = CMD_WORKERS + PARAM_WORKERS
+POOLS = {"cmd": CMD_WORKERS, "param": PARAM_WORKERS}
+POOL_OF = {"cmd": "cmd", "rates": "cmd", "param": "param"}
+
+
+class JobQueues:
+    """One queue per pool (POOLS); `put` stamps each job with its arrival time (where a query's deadline
+    counts from: bridge/queries.py) and files it by kind. Duck-types the SimpleQueue the vehicles put to."""
+
+    def __init__(self) -> None:
+        self.queues: dict[str, queue.SimpleQueue] = {k: queue.SimpleQueue() for k in POOLS}
+
+    def put(self, job: tuple | None, pool: str | None = None) -> None:
+        if job is None:
+            self.queues[pool or "cmd"].put(None)
+            return
+        kind = job[0]
+        self.queues[POOL_OF.get(kind, "cmd")].put((*job[:3], time.monotonic()))
 
 
 class Bridge:
@@ -77,7 +96,7 @@ class Bridge:
         self.cfg = cfg
         self.session = bus.open_session(cfg["zenoh"])
         self.inbox = bus.Inbox()
-        self.jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self.jobs = JobQueues()
         self.vehicles: list[VehicleBridge] = []
         self.workers: list[threading.Thread] = []  # set before anything can fail: close() reads it
         try:
@@ -89,22 +108,23 @@ class Bridge:
             raise
         self.stop = threading.Event()
         self.status_period = 1.0 / max(0.1, float(cfg["zenoh"]["state_rates_hz"]["status"]) or 10.0)
-        self.workers = [threading.Thread(target=self._worker, name=f"worker{k}", daemon=True)
-                        for k in range(N_WORKERS)]
+        self.workers = [threading.Thread(target=self._worker, args=(pool,), name=f"{pool}-worker{k}", daemon=True)
+                        for pool, n in POOLS.items() for k in range(n)]
 
     def start(self) -> None:
         for w in self.workers:
             w.start()
         for v in self.vehicles:
-            v.start(self.jobs)
+            v.start(self.jobs)  # type: ignore[arg-type]  # (JobQueues: a put like a SimpleQueue)
 
-    def _worker(self) -> None:
+    def _worker(self, pool: str) -> None:
+        jobs = self.jobs.queues[pool]
         while True:
-            job = self.jobs.get()
+            job = jobs.get()
             if job is None:
                 return
-            kind, v, query = job
-            v.run_job(kind, query)
+            kind, v, query, arrival = job
+            v.queries.run_job(kind, query, v.rates, arrival)
 
     def serve(self) -> None:
         """The service loop until ``stop``: late-joiner GETs, heartbeats, status, link checks."""
@@ -138,8 +158,10 @@ class Bridge:
                 self.jobs.put((kind, v, query))
 
     def close(self) -> None:
-        for _ in self.workers:
-            self.jobs.put(None)
+        for pool, n in POOLS.items():
+            if self.workers:
+                for _ in range(n):
+                    self.jobs.put(None, pool)
         for w in self.workers:
             if w.is_alive():
                 w.join(timeout=1.0)

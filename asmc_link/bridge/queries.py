@@ -2,7 +2,15 @@
 with MAVSDK-like retries (COMMAND_LONG until its COMMAND_ACK, PARAM_REQUEST_READ / PARAM_SET until the
 PARAM_VALUE, PARAM_REQUEST_LIST then the missing indices), answered with the vehicle's real result and the
 STATUSTEXT reason it gave, or a one-line error (requests.BadRequest). Runs on worker threads; the frames
-they wait for come from the receiver thread through Waiters."""
+they wait for come from the receiver thread through Waiters.
+
+Deadlines: every query carries one from its arrival at the bridge: the client's `timeout_s` (a payload field the
+ground station sends with its own wait) or else the configured worst case (what a client waits by default:
+2 x command_timeout_s x (command_retries + 1) + in_progress_timeout_s + 2 s), less REPLY_MARGIN_S so the answer
+gets there while somebody still listens. Nothing is sent to the vehicle after the deadline: a query that waited
+past it in the queue is answered with the error `expired` and has done nothing; a resend that would go after it
+is not sent (the answer is `timeout`, as the client would have concluded). A parameter the vehicle does not have
+(its STATUSTEXT "Unknown parameter NAME") ends the request at once with the error `unknown_parameter`."""
 
 from __future__ import annotations
 
@@ -36,6 +44,8 @@ ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 IN_PROGRESS = mavlink.MAV_RESULT_IN_PROGRESS
 SETPOINT_WAIT_S = 0.2  # how long a setpoint reply waits for the vehicle's echo or objection
 REASON_WAIT_S = 0.2  # how long a refusal waits for the STATUSTEXT saying why (it may follow the answer)
+REPLY_MARGIN_S = 0.3  # a deadline ends this much before the client stops listening
+MIN_TIMEOUT_S, MAX_TIMEOUT_S = 0.05, 3600.0  # what a client's timeout_s may say
 
 # type_mask of SET_POSITION_TARGET_LOCAL_NED: use z only
 POS_MASK_Z_ONLY = 0b110111111011  # ignore x y vx vy vz ax ay az yaw yaw_rate (bit 9 force: 0)
@@ -99,11 +109,38 @@ class VehicleQueries:
         self.command_resends = 0
         self.queries = 0
         self.query_errors: collections.Counter[str] = collections.Counter()  # error replies by kind
+        self.default_budget_s = 2 * self.cmd_timeout * (self.cmd_retries + 1) + self.in_progress_timeout + 2.0
+        self._job = threading.local()  # the running query's deadline (monotonic s) and arrival, per worker
+        self.expired = 0
+
+    # ---- deadlines -------------------------------------------------------------------------------------
+    def _deadline(self) -> float | None:
+        return getattr(self._job, "deadline", None)
+
+    def _left(self) -> float:
+        """Seconds until the running query's deadline (inf without one)."""
+        d = self._deadline()
+        return float("inf") if d is None else d - time.monotonic()
+
+    def _before_send(self, what: str, first: bool) -> bool:
+        """May `what` go to the vehicle now? The first send of a query past its deadline raises `expired`
+        (nothing was done); a later one (a resend) is just not made: False."""
+        if self._left() > 0:
+            return True
+        if first:
+            self.expired += 1
+            arrival = getattr(self._job, "arrival", time.monotonic())
+            raise BadRequest("expired", f"{what} for {self.name} expired after {time.monotonic() - arrival:.1f} s "
+                             "in the bridge's queue; not sent to the vehicle")
+        return False
+
+    def _wait_s(self, per_try: float) -> float:
+        return max(0.0, min(per_try, self._left()))
 
     def counters(self) -> dict:
         """The status topic's query counters (``bridge`` part)."""
         return {"commands": self.commands, "command_resends": self.command_resends, "queries": self.queries,
-                "query_errors": dict(self.query_errors)}
+                "query_errors": dict(self.query_errors), "expired": self.expired}
 
     def _require_link(self) -> None:
         if self.link.addr is None:
@@ -135,15 +172,17 @@ class VehicleQueries:
                 ack = None
                 attempts = 0
                 while ack is None and attempts <= self.cmd_retries:
+                    if not self._before_send(command_name(command), attempts == 0):
+                        break
                     if attempts:
                         self.command_resends += 1
                     ts, tc = link.target
                     link.send(link.tx_mav.command_long_encode(ts, tc, command, min(attempts, 255), *p[:7]))
                     attempts += 1
-                    ack = w.get(self.cmd_timeout)
+                    ack = w.get(self._wait_s(self.cmd_timeout))
                 progress = None
                 if ack is not None and ack.result == IN_PROGRESS:
-                    end = time.monotonic() + self.in_progress_timeout
+                    end = time.monotonic() + min(self.in_progress_timeout, max(0.0, self._left()))
                     while ack is not None and ack.result == IN_PROGRESS:
                         progress = getattr(ack, "progress", None)
                         nxt = w.get(end - time.monotonic())
@@ -183,6 +222,7 @@ class VehicleQueries:
             want.add("POSITION_TARGET_LOCAL_NED")
         if vals.keys() & {"roll_rad", "pitch_rad", "yaw_rad"}:
             want.add("ATTITUDE_TARGET")
+        self._before_send("setpoint", True)
         w = self.waiters.expect(lambda m: m.get_type() in want)
         try:
             sent = []
@@ -229,14 +269,20 @@ class VehicleQueries:
     def _param_read(self, name: str, index: int = -1) -> Any | None:
         link = self.link
         ts, tc = link.target
-        w = self.waiters.expect(lambda m: m.get_type() == "PARAM_VALUE" and
-                                (m.param_id == name if index < 0 else m.param_index == index))
+        unknown = f"Unknown parameter {name if index < 0 else f'#{index}'}"
+        w = self.waiters.expect(lambda m: (m.get_type() == "PARAM_VALUE" and
+                                           (m.param_id == name if index < 0 else m.param_index == index))
+                                or (m.get_type() == "STATUSTEXT" and m.text == unknown))
         try:
             for attempt in range(self.cmd_retries + 1):
+                if not self._before_send(f"param get {name}", attempt == 0):
+                    return None
                 if attempt:
                     self.command_resends += 1
                 link.send(link.tx_mav.param_request_read_encode(ts, tc, name.encode() if index < 0 else b"", index))
-                m = w.get(self.cmd_timeout)
+                m = w.get(self._wait_s(self.cmd_timeout))
+                if m is not None and m.get_type() == "STATUSTEXT":
+                    raise BadRequest("unknown_parameter", f"{self.name} has no parameter {name!r}", reason=unknown)
                 if m is not None:
                     return m
             return None
@@ -264,14 +310,20 @@ class VehicleQueries:
         link, texts = self.link, self.state.texts
         mark = texts.seq
         ts, tc = link.target
-        w = self.waiters.expect(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name)
+        unknown = f"Unknown parameter {name}"
+        w = self.waiters.expect(lambda m: (m.get_type() == "PARAM_VALUE" and m.param_id == name)
+                                or (m.get_type() == "STATUSTEXT" and m.text == unknown))
         try:
             echo = None
             for attempt in range(self.cmd_retries + 1):
+                if not self._before_send(f"param set {name}", attempt == 0):
+                    break
                 if attempt:
                     self.command_resends += 1
                 link.send(link.tx_mav.param_set_encode(ts, tc, name.encode(), float(value), int(ptype)))
-                echo = w.get(self.cmd_timeout)
+                echo = w.get(self._wait_s(self.cmd_timeout))
+                if echo is not None and echo.get_type() == "STATUSTEXT":
+                    raise BadRequest("unknown_parameter", f"{self.name} has no parameter {name!r}", reason=unknown)
                 if echo is not None:
                     break
         finally:
@@ -338,7 +390,7 @@ class VehicleQueries:
         if len(parts) != 4:
             raise BadRequest("unknown_command", f"unknown command {'/'.join(parts[3:])!r}")
         name = parts[3]
-        args = decode_args(query.payload)
+        args = self._take_timeout(decode_args(query.payload))
         if name not in COMMAND_HELP:
             raise BadRequest("unknown_command", f"unknown command {name!r}; expected one of "
                              f"{', '.join(COMMAND_HELP)}")
@@ -370,13 +422,30 @@ class VehicleQueries:
         if len(rest) != 1:
             raise BadRequest("bad_request", "expected param/<NAME>")
         name = rest[0]
-        args = decode_args(query.payload)
+        args = self._take_timeout(decode_args(query.payload))
         reply = self.param_set(name, args) if args else self.param_get(name)
         bus.reply_json(query, bus.param_key(self.name, name), reply)
 
-    def run_job(self, kind: str, query: zenoh.Query | None, rates_hz: dict[str, float]) -> None:
+    def _take_timeout(self, args: dict) -> dict:
+        """The payload without its optional ``timeout_s`` (the client's wait), which moves the deadline."""
+        if "timeout_s" not in args:
+            return args
+        t = args.pop("timeout_s")
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not MIN_TIMEOUT_S <= t <= MAX_TIMEOUT_S:
+            raise BadRequest("bad_request", f"timeout_s must be a number of seconds in [{MIN_TIMEOUT_S:g}, "
+                             f"{MAX_TIMEOUT_S:g}], got {t!r}")
+        arrival = getattr(self._job, "arrival", time.monotonic())
+        self._job.deadline = arrival + max(float(t) * 0.5, float(t) - REPLY_MARGIN_S)
+        return args
+
+    def run_job(self, kind: str, query: zenoh.Query | None, rates_hz: dict[str, float],
+                arrival: float | None = None) -> None:
         """One worker job (``rates``, ``cmd`` or ``param``); every failure is the query's error reply, counted
-        by kind; the query is finished whatever happened."""
+        by kind; the query is finished whatever happened. ``arrival``: when the query reached the bridge
+        (monotonic), where its deadline counts from (module docstring); None: now."""
+        t0 = time.monotonic() if arrival is None else arrival
+        self._job.arrival = t0
+        self._job.deadline = t0 + self.default_budget_s - REPLY_MARGIN_S if query is not None else None
         try:
             if kind == "rates":
                 self.request_stream_rates(rates_hz)
@@ -394,5 +463,6 @@ class VehicleQueries:
                 bus.reply_error(query, "internal", f"{type(e).__name__}: {e}", vehicle=self.name)
             print(f"asmc-bridge {self.name}: {kind}: {e!r}", file=sys.stderr, flush=True)
         finally:
+            self._job.deadline = None
             if query is not None:
                 bus.finish(query)

@@ -49,6 +49,10 @@ def translate(e: Exception) -> VehicleCommandError:
     msg = str(e).splitlines()[0] if str(e) else type(e).__name__
     if isinstance(e, c.CommandDenied):
         return VehicleCommandError(msg, EXIT_FAILED, result_name=e.result_name, result=e.result, reason=e.reason)
+    if isinstance(e, c.CommandExpired):
+        return VehicleCommandError(msg, EXIT_TIMEOUT, kind="expired")
+    if isinstance(e, c.UnknownParameter):
+        return VehicleCommandError(msg, EXIT_FAILED, kind="unknown_parameter")
     if isinstance(e, (c.CommandTimeout, c.WaitTimeout, TimeoutError)):
         return VehicleCommandError(msg, EXIT_TIMEOUT, kind="timeout")
     if isinstance(e, c.NoSuchVehicle):

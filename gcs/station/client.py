@@ -42,6 +42,11 @@ LIVENESS_CHECK_S = 1.0  # a wait without samples this long asks whether the vehi
 SETTLE_S = 0.25  # a young session's view of the bus is settled after this long without change
 
 
+def _wire_timeout(timeout: float) -> float:
+    """Our wait as the bridge takes it (``timeout_s`` of a request: its deadline; bridge/queries.py)."""
+    return min(3600.0, max(0.05, float(timeout)))
+
+
 class GcsError(Exception):
     """A ground-station request that failed; ``str(e)`` is one line."""
 
@@ -60,6 +65,17 @@ class CommandTimeout(GcsError, TimeoutError):
 
 class BadCommand(GcsError, ValueError):
     pass
+
+
+class UnknownParameter(GcsError, KeyError):
+    """The vehicle has no parameter of that name (it said so: STATUSTEXT "Unknown parameter NAME")."""
+
+    def __str__(self) -> str:  # (KeyError would quote the message)
+        return str(self.args[0]) if self.args else ""
+
+
+class CommandExpired(CommandTimeout):
+    """The request waited past its deadline in the bridge and was never sent to the vehicle."""
 
 
 class WaitTimeout(GcsError, TimeoutError):
@@ -518,8 +534,12 @@ class GroundStation:
         kind, msg = data.get("error", "internal"), data.get("message", "")
         reason = data.get("reason")
         line = f"{what} on {vehicle}: {msg}" + (f" ({reason})" if reason else "")
+        if kind == "expired":
+            raise CommandExpired(line)
         if kind == "timeout":
             raise CommandTimeout(line)
+        if kind == "unknown_parameter":
+            raise UnknownParameter(line)
         if kind in ("unknown_command", "bad_request"):
             raise BadCommand(line)
         if kind == "no_link":
@@ -535,7 +555,8 @@ class GroundStation:
         _check_chunk("vehicle", vehicle)
         _check_chunk("command", name)
         timeout = timeout or self.command_timeout_s
-        replies = self._request(vehicle, bus.cmd_key(vehicle, name), f"command {name}", args, timeout)
+        payload = {**args, "timeout_s": _wire_timeout(timeout)}  # the bridge never acts after we stopped listening
+        replies = self._request(vehicle, bus.cmd_key(vehicle, name), f"command {name}", payload, timeout)
         reply = self._payload(self._one_voice(replies, vehicle, f"command {name}"), vehicle, f"command {name}")
         if not reply.get("ok"):
             why = f" ({reply['reason']})" if reply.get("reason") else ""
@@ -557,7 +578,8 @@ class GroundStation:
         _check_chunk("vehicle", vehicle)
         _check_chunk("parameter", name)
         timeout = timeout or self.command_timeout_s
-        r = self._request(vehicle, bus.param_key(vehicle, name), f"param get {name}", None, timeout)[0]
+        r = self._request(vehicle, bus.param_key(vehicle, name), f"param get {name}",
+                          {"timeout_s": _wire_timeout(timeout)}, timeout)[0]
         return self._payload(r, vehicle, f"param get {name}")
 
     def param_set(self, vehicle: str, name: str, value: float, type: str | int | None = None,  # noqa: A002
@@ -569,6 +591,7 @@ class GroundStation:
         if type is not None:
             payload["type"] = type
         timeout = timeout or self.command_timeout_s
+        payload["timeout_s"] = _wire_timeout(timeout)
         r = self._request(vehicle, bus.param_key(vehicle, name), f"param set {name}", payload, timeout)[0]
         reply = self._payload(r, vehicle, f"param set {name}")
         if not reply.get("accepted", True):
