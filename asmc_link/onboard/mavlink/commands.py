@@ -75,6 +75,8 @@ class CommandProtocol:
         ack = port.pack(port.mav.command_ack_encode(command, result, 0, param2, src[0], src[1]))
         self._last[src] = (kind, command, key_params, ack, now)
         port.send(ack)
+        if param2:  # the granted interval said again, packed after the ACK (in sequence order)
+            port.send(self.streams.interval_msg(self.streams.granted_mid))
         for b in after:
             port.send(b)
         if result != ACCEPTED:
@@ -111,7 +113,7 @@ class CommandProtocol:
             return cmd.set_mode(p[0], p[1], p[2]), none
         streams, t_us = self.streams, self._t_us()
         if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return streams.set_interval(p[0], p[1])  # (the granted interval: the ACK's result_param2)
+            return streams.set_interval(p[0], p[1]), none  # (the granted interval: the ACK's result_param2)
         if command == M.MAV_CMD_GET_MESSAGE_INTERVAL:
             return streams.get_interval(p[0])
         if command == M.MAV_CMD_REQUEST_MESSAGE:

@@ -354,6 +354,7 @@ class Streams:
         self.encode_dropped = 0  # messages dropped: their builder could not make them
         self._encode_reported: set[int] = set()
         self.granted_us = 0  # the interval the last SET_MESSAGE_INTERVAL got (its ACK's result_param2)
+        self.granted_mid = -1  # and its message
         mav, home_ = port.mav, home
         self._builders: dict[int, Callable[[VehicleStatus, int], list[Any]]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
@@ -474,14 +475,14 @@ class Streams:
             return None
         return max(MIN_INTERVAL_US, int(interval_us), math.ceil(frames * 1e6 / left))
 
-    def set_interval(self, mid: float, interval_us: float) -> tuple[Decision, list[bytes]]:
-        """MAV_CMD_SET_MESSAGE_INTERVAL: the decision, with the granted interval (capped: module docstring) in
-        result_param2, and a MESSAGE_INTERVAL saying it."""
+    def set_interval(self, mid: float, interval_us: float) -> Decision:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: the decision; the interval granted (capped: module docstring) in
+        `granted_us` for the ACK's result_param2, and `interval_msg(granted_mid)` to send after the ACK."""
         if not finite(mid) or int(mid) not in self._builders:
-            return Decision(DENIED, f"message {mid:g} not available"), []
+            return Decision(DENIED, f"message {mid:g} not available")
         mid = int(mid)
         if not finite(interval_us) or (interval_us < 0 and interval_us != -1):
-            return Decision(DENIED, "interval must be -1, 0 or > 0 us"), []
+            return Decision(DENIED, "interval must be -1, 0 or > 0 us")
         if interval_us == -1:
             self.intervals_us[mid] = 0
         else:
@@ -490,14 +491,15 @@ class Streams:
                 granted = self.granted_interval(mid, want)
                 if granted is None:
                     return Decision(TEMPORARILY_REJECTED, f"telemetry budget of {TELEMETRY_BUDGET_FPS:g} frames/s "
-                                    "used by the other streams"), []
+                                    "used by the other streams")
                 want = granted
             self.intervals_us[mid] = want
         self._due_us[mid] = 0
         self.next_us = 0
         iv = self.intervals_us[mid]
         self.granted_us = iv if iv > 0 else -1
-        return Decision(ACCEPTED), [self.interval_msg(mid)]
+        self.granted_mid = mid
+        return Decision(ACCEPTED)
 
     def interval_msg(self, mid: int) -> bytes:
         """MESSAGE_INTERVAL for mid: 0 not available, -1 not streamed."""
