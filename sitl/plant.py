@@ -24,6 +24,14 @@ All act at the centre of mass (RotorPy puts H at the hubs; with four equal rotor
 the flapping moment and translational lift, k_flap = k_h = 0 in RotorPy's Crazyflie, are left out). The
 wind (NED, m/s) is held over the step like the external force (`sitl.disturbances.Wind`).
 
+Test rig (`rig="gimbal_rail"`, config `vehicle.rig`; default "free" integrates the free flight above, bit for
+bit): the body sits in a gimbal riding a vertical rail, as on an attitude test stand. It rotates freely and moves
+along the vertical only. The rail's reaction cancels the horizontal component of every force (thrust, drag,
+external pushes, wind drag), so the horizontal acceleration is 0, and the horizontal velocity and position stay
+exactly 0 from the reset on (by construction: RK4 stages see vn = ve = 0). The rail has no friction: the vertical
+force is the free-flight one. The gimbal passes no torque: the attitude dynamics are unchanged. The accelerometer
+reads the rail's reaction too: the specific force is R^T (0, 0, d' - g) with d' the vertical acceleration.
+
 Motors: w' = (w_cmd - w) / motor_tau_s with the command held over the step. That linear ODE is solved
 exactly, and RK4 of the rigid body evaluates the exact motor speeds at its stage times (t, t+h/2, t+h):
 same model, no integration error in the motors, four fewer RK4 states.
@@ -247,6 +255,18 @@ def motion_derivative_aero(c: tuple, vn: float, ve: float, vd: float, qw: float,
     )
 
 
+RIGS = ("free", "gimbal_rail")
+
+
+def on_rail(f: Callable[..., tuple]) -> Callable[..., tuple]:
+    """The derivative f on the gimbal-and-rail rig: the rail's reaction cancels the horizontal force (module
+    docstring), everything else is f's."""
+    def rail(*a: Any) -> tuple:
+        d = f(*a)
+        return (0.0, 0.0, *d[2:])
+    return rail
+
+
 def rk4_body_step(c: Any, x: Sequence[float], h: float, k1: Sequence[float], u_mid: Sequence[float],
                   u_end: Sequence[float], a_ext: Sequence[float], f: Callable[..., tuple] = motion_derivative
                   ) -> list[float]:
@@ -299,21 +319,35 @@ def external_accels(p: VehicleParams, force_ned_n: Sequence[float], torque_body_
             (tx / p.ixx_kg_m2, ty / p.iyy_kg_m2, tz / p.izz_kg_m2))
 
 
+_RAIL = on_rail(motion_derivative)
+_RAIL_AERO = on_rail(motion_derivative_aero)
+
+
+def check_rig(rig: str) -> None:
+    if rig not in RIGS:
+        raise ValueError(f"unknown rig {rig!r}; allowed: {', '.join(RIGS)}")
+
+
 def derivative(params: VehicleParams, state: Sequence[float], w_cmd_rad_s: Sequence[float],
                force_ned_n: Sequence[float] = ZERO3, torque_body_n_m: Sequence[float] = ZERO3,
-               aero: AeroParams | None = None, wind_ned_m_s: Sequence[float] = ZERO3) -> list[float]:
+               aero: AeroParams | None = None, wind_ned_m_s: Sequence[float] = ZERO3,
+               rig: str = "free") -> list[float]:
     """d/dt of the full 17-float state in free flight (the reference form, for tests; `Plant` uses the same
-    pieces, with the motors solved exactly). aero: the free-flight drag on the airspeed v - wind."""
+    pieces, with the motors solved exactly). aero: the free-flight drag on the airspeed v - wind.
+    rig: "gimbal_rail" cancels the horizontal force (module docstring)."""
+    check_rig(rig)
     a_ext, alpha_ext = external_accels(params, force_ned_n, torque_body_n_m)
     w1, w2, w3, w4 = state[13:17]
     vn, ve, vd, qw, qx, qy, qz, p, q, r = state[3:13]
     if aero is None:
         u = rotor_inputs(rotor_coeffs(params), w1, w2, w3, w4, *alpha_ext)
-        d = motion_derivative(body_coeffs(params), vn, ve, vd, qw, qx, qy, qz, p, q, r, *u, *a_ext)
+        f = _RAIL if rig == "gimbal_rail" else motion_derivative
+        d = f(body_coeffs(params), vn, ve, vd, qw, qx, qy, qz, p, q, r, *u, *a_ext)
     else:
         u7 = rotor_inputs_aero(rotor_coeffs(params), w1, w2, w3, w4, *alpha_ext)
         c = (body_coeffs(params), aero_coeffs(params, aero), *wind_ned_m_s)
-        d = motion_derivative_aero(c, vn, ve, vd, qw, qx, qy, qz, p, q, r, *u7, *a_ext)
+        fa = _RAIL_AERO if rig == "gimbal_rail" else motion_derivative_aero
+        d = fa(c, vn, ve, vd, qw, qx, qy, qz, p, q, r, *u7, *a_ext)
     tau = params.motor_tau_s
     motors = [(c - w) / tau if tau > 0.0 else 0.0 for c, w in zip(w_cmd_rad_s, state[13:17], strict=True)]
     return list(state[3:6]) + list(d) + motors
@@ -322,9 +356,14 @@ def derivative(params: VehicleParams, state: Sequence[float], w_cmd_rad_s: Seque
 class Plant:
     """One simulated vehicle: `step` advances dt_s with `substeps` RK4 substeps, the ground after each."""
 
-    def __init__(self, params: VehicleParams, dt_s: float, substeps: int = 2, aero: AeroParams | None = None):
+    def __init__(self, params: VehicleParams, dt_s: float, substeps: int = 2, aero: AeroParams | None = None,
+                 rig: str = "free"):
         """aero: None (the default) integrates the original model, bit for bit; an `AeroParams`, even all
-        zeros, integrates the free-flight drag on the airspeed (the wind of `step` counts only then)."""
+        zeros, integrates the free-flight drag on the airspeed (the wind of `step` counts only then).
+        rig: "free" (the default, free flight) or "gimbal_rail" (vertical motion only, module docstring)."""
+        check_rig(rig)
+        self.rig = rig
+        self._rail = rig == "gimbal_rail"
         if dt_s <= 0.0 or substeps < 1:
             raise ValueError(f"Plant needs dt_s > 0 and substeps >= 1, got dt_s={dt_s}, substeps={substeps}")
         self.params = params
@@ -400,6 +439,8 @@ class Plant:
             bc = (bc, self._ac, wn, we, wd)
             f = motion_derivative_aero
             inputs = rotor_inputs_aero
+        if self._rail:
+            f = _RAIL_AERO if self._ac is not None else _RAIL
         h = self._h
         dh = self._decay_half
         df = self._decay_full
@@ -457,6 +498,17 @@ class Plant:
         an, ae, ad = self._a_ext
         if self._resting:
             return ned_to_body(q, 0.0, 0.0, -self.params.g_m_s2)
+        if self._rail:  # the rail's reaction is sensed: only the vertical acceleration is left
+            w1, w2, w3, w4 = x[13], x[14], x[15], x[16]
+            if self._ac is not None:
+                u7 = rotor_inputs_aero(self._rc, w1, w2, w3, w4, 0.0, 0.0, 0.0)
+                d = motion_derivative_aero((bc, self._ac, *self.wind_ned_m_s), x[3], x[4], x[5], x[6], x[7],
+                                           x[8], x[9], x[10], x[11], x[12], *u7, an, ae, ad)
+            else:
+                u6 = rotor_inputs(self._rc, w1, w2, w3, w4, 0.0, 0.0, 0.0)
+                d = motion_derivative(bc, x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12], *u6,
+                                      an, ae, ad)
+            return ned_to_body(q, 0.0, 0.0, d[2] - self.params.g_m_s2)
         if self._ac is not None:  # free-flight drag: (acceleration - gravity) from the derivative itself
             w1, w2, w3, w4 = x[13], x[14], x[15], x[16]
             u = rotor_inputs_aero(self._rc, w1, w2, w3, w4, 0.0, 0.0, 0.0)

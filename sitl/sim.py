@@ -79,7 +79,8 @@ class Simulator:
         self.mocap_sample: mocap.MocapSample | None = None  # delivered at the current step (sample())
         self.last_mocap: mocap.MocapSample | None = None  # the newest delivered
         self.plant = Plant(self.params, self.dt_s, int(run["physics_rate_multiple"]),
-                           aero=aero if (not aero.is_zero or self.wind is not None) else None)
+                           aero=aero if (not aero.is_zero or self.wind is not None) else None,
+                           rig=cfg["vehicle"].get("rig", "free"))
         init = cfg["scenario"]["initial"]
         self.plant.reset(altitude_m=init["altitude_m"], roll_rad=init["roll_rad"],
                          pitch_rad=init["pitch_rad"], yaw_rad=init["yaw_rad"])

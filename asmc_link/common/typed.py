@@ -57,6 +57,7 @@ class Profile(_S, frozen=True, forbid_unknown_fields=True):
 class Vehicle(_S, frozen=True, forbid_unknown_fields=True):
     profile: str
     profiles: dict[str, Profile]
+    rig: str
 
     @property
     def nominal(self) -> Profile:

@@ -4,6 +4,9 @@
 
 vehicle:
   profile: paper            # which entry of vehicle.profiles flies (and is shown in every run's output)
+  # free: free flight; gimbal_rail: the test rig of issue 12 (sitl/plant.py): the body rotates freely and moves
+  # along the vertical only (the frictionless rail cancels the horizontal force; torques unchanged)
+  rig: free
   profiles:
     # The paper's Table 3. kfa_* and the motor model are not in the paper: chosen, see README.
     paper:
@@ -157,7 +160,10 @@ estimator:
 
 controller:
   type: asmc                # asmc | smc | fts | pid
-  saturation: tanh          # tanh: eq. (8) g(u) = u_max tanh(u / u_max); hard: clip to +-u_max
+  # the plant's saturation / the auxiliary system's Delta u (asmc_link/onboard/control/saturation.py):
+  # tanh: tanh / u - tanh(u); hard: clip / u - clip(u); paper: clip / u - tanh(u) (the paper's pairing);
+  # delivered: clip / u - what the mixer's rotor speeds give
+  saturation: tanh
   asmc:
     # The paper gives no values for these. Random search with the objective fts and pid were tuned with (RMSE z +
     # sum of the attitude RMSEs on paper-study, run.seed 1, real estimator, no divergence, no ground contact):

@@ -100,6 +100,7 @@ class Autopilot:
         self.estimator = Estimator.from_config(cfg)
         self.controller = make_controller(cfg["controller"], self.nominal)
         self.mixer = Mixer(self.nominal)
+        self._deliver = cfg["controller"].get("saturation") == "delivered"
         self.schedule = ReferenceSchedule.from_config(cfg)
         self.state = FlightState.DISARMED
         self.t_s = 0.0
@@ -416,6 +417,8 @@ class Autopilot:
             out = self.controller.step(est, ref, self._wbar, self.dt_s)
             self.out = out
             w = self.mixer.motor_speeds(out.u_sat)
+            if self._deliver:  # saturation 'delivered': Delta u = u - what the mixer's speeds give (eq. 4)
+                out = self.out = self.controller.deliver(out, self.mixer.channels(w))  # type: ignore[attr-defined]
             if st in (FlightState.LANDING, FlightState.FAILSAFE):
                 self._check_touchdown()
         elif st == FlightState.ARMED:

@@ -10,7 +10,8 @@ Per channel i in (z, phi, theta, psi), every tick of length dt:
      s = e' + lam e.  (The yaw error chi1 - chi1d is wrapped to [-pi, pi].)
   3. control law, eq. (32):
      u = (-f - lam e' + chi2d' - alpha beta delta1 - (alpha+beta) delta1' - Pi sw(s)) / b
-     with sw = sign (as printed) or tanh(s / boundary_layer); then u_sat = g(u), Delta u = u - g(u).
+     with sw = sign (as printed) or tanh(s / boundary_layer); then u_sat = g(u), Delta u = u - g(u)
+     (the pairing of plant and model: `saturation.py`; 'delivered' replaces Delta u after the mixer).
   4. adaptive gain, eq. (33)-(34), explicit Euler: eta = |s| - kappa Pi;
      Pi' = pi_bar |s| sign(eta) if Pi > pi_min else pi_min; Pi is then kept >= pi_min.
      The reported gain is the Pi used in this tick's u; the update acts from the next tick.
@@ -100,13 +101,16 @@ class ASMC(ChannelController):
         self._d2 = [0.0] * 4
         self._bdu = [0.0] * 4
         self._pi = [self.gains[ch].pi0 for ch in CHANNELS]
+        self._b_last: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
 
     def step(self, est: Estimate, ref: Reference, wbar_rad_s: float, dt_s: float) -> ControlOutput:
         f, b = self._model.f_b(est, wbar_rad_s)
         err, x2 = tracking(est, ref)
         d1s, d2s, bdus, pis, ks, umaxs = self._d1, self._d2, self._bdu, self._pi, self._k, self._umax
         sw_tanh = self._sw_tanh
-        hard = self.saturation == "hard"
+        hard = self.saturation != "tanh"  # the plant side: eq. (7) for hard, paper, delivered
+        du_tanh = self.saturation == "paper"  # the paper's pairing: Delta u on the tanh model of eq. (8)
+        self._b_last = b
         aux_on = self.auxiliary
         tanh = math.tanh
         aux = auxiliary_step
@@ -140,7 +144,7 @@ class ASMC(ChannelController):
                 g = um if u > um else (-um if u < -um else u)
             else:  # eq. (8)
                 g = um * tanh(u / um)
-            du = u - g
+            du = u - (um * tanh(u / um) if du_tanh else g)
             # eq. (33)-(34): Euler step of Pi, acting from the next tick
             pis[i] = adapt(pi, s, kappa, pi_bar, pi_min, dt)
             d1s[i] = d1
@@ -153,6 +157,15 @@ class ASMC(ChannelController):
             po[i] = pi
         t = tuple  # the lists have length 4 by construction (mypy sees tuple[float, ...])
         return ControlOutput(t(uo), t(go), t(duo), t(d1s), t(d2s), t(so), t(po))  # type: ignore[arg-type]
+
+    def deliver(self, out: ControlOutput, achieved) -> ControlOutput:
+        """Saturation 'delivered': Delta u = u - what the mixer delivered; it drives the auxiliary system from
+        the next tick (b of the tick that computed u)."""
+        out = super().deliver(out, achieved)
+        if self.auxiliary:
+            b = self._b_last
+            self._bdu = [b[i] * out.du[i] for i in range(4)]
+        return out
 
     # --- inspection (tests, logs) ---
     @property

@@ -147,7 +147,7 @@ class FTS(ChannelController):
         err, x2 = tracking(est, ref)
         rhos, ks, umaxs = self._rho, self._k, self._umax
         sw_tanh = self._sw_tanh
-        hard = self.saturation == "hard"
+        hard = self.saturation != "tanh"  # eq. (7) for hard, paper, delivered
         tanh = math.tanh
         uo = [0.0] * 4
         go = [0.0] * 4

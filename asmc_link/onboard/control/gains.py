@@ -182,6 +182,13 @@ class ChannelController:
         """Change one gain in flight (validated; initial values such as pi0 act at the next reset)."""
         self.gains.set_value(channel, name, value)
 
+    def deliver(self, out, achieved):
+        """Saturation 'delivered': `out` (this tick's `ControlOutput`) with Delta u = u - achieved, the channel
+        inputs of the rotor speeds the mixer commanded (`MixResult.achieved`). The autopilot calls it after
+        mixing; controllers with an auxiliary system also take it as their next Delta u."""
+        u = out.u
+        return out._replace(du=(u[0] - achieved[0], u[1] - achieved[1], u[2] - achieved[2], u[3] - achieved[3]))
+
     def _refresh(self, i: int) -> None:
         raise NotImplementedError
 

@@ -130,7 +130,7 @@ class PID(ChannelController):
                math.remainder(rpsi[0] - est.psi_rad, _TAU))
         x2 = (est.vz_m_s, est.p_rad_s, est.q_rad_s, est.r_rad_s)
         ints, ds, prevs, ks, umaxs = self._i, self._d, self._x2_prev, self._k, self._umax
-        hard = self.saturation == "hard"
+        hard = self.saturation != "tanh"  # eq. (7) for hard, paper, delivered
         sat_k = 1.0 if hard else TANH_SAT_FACTOR
         tanh = math.tanh
         dt = dt_s

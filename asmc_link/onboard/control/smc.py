@@ -60,7 +60,7 @@ class SMC(ChannelController):
         err, x2 = tracking(est, ref)
         ks, umaxs = self._k, self._umax
         sw_tanh = self._sw_tanh
-        hard = self.saturation == "hard"
+        hard = self.saturation != "tanh"  # eq. (7) for hard, paper, delivered
         tanh = math.tanh
         uo = [0.0] * 4
         go = [0.0] * 4
