@@ -199,3 +199,17 @@ def test_delivered_pairing_uses_the_mixers_channels():
     w = mixer.motor_speeds(big)
     got = ctl.deliver(ControlOutput(big, big, z4, z4, z4, z4, z4), mixer.channels(w))
     assert got.du[0] == pytest.approx(2.0 - 4 * PAPER.kt_n_s2 * PAPER.w_max_rad_s ** 2)
+
+
+@pytest.mark.parametrize("name", ["paper-study", "paper-study-yaw07"])
+def test_rig_scenarios_are_the_study_on_the_rig(name):
+    """paper-study-rig and paper-study-yaw07-rig differ from the free-flight studies in the rig and the name
+    only; the free-flight studies (the README's published numbers) stay free."""
+    from asmc_link.common.config import load_config
+
+    free, rig = load_config(name), load_config(f"{name}-rig")
+    assert free["vehicle"]["rig"] == "free" and rig["vehicle"]["rig"] == "gimbal_rail"
+    assert rig["scenario"]["name"] == f"{name}-rig"
+    rig["vehicle"]["rig"] = "free"
+    rig["scenario"]["name"] = name
+    assert rig == free
