@@ -30,7 +30,8 @@ def free_port() -> int:
 def two_processes(scenario: str, overrides: list[str], tmp: Path) -> float:
     """Wall seconds of the simulator's loop (it reports them), controller started first."""
     cfg = load_config(scenario, overrides=[*overrides, f"links.hil_port={free_port()}",
-                                           f"links.gcs_port={free_port()}", f"links.api_port={free_port()}"])
+                                           f"links.gcs_port={free_port()}", f"links.api_port={free_port()}",
+                                           f"links.onboard_port={free_port()}"])
     path = tmp / "bench.yaml"
     dump_config(cfg, path)
     ctrl = subprocess.Popen([sys.executable, "-m", "asmc_link.onboard", "--config", str(path)],

@@ -79,7 +79,8 @@ class Vehicle:
         self.sysid: int = slot.sysid
         self.instance: int = slot.instance
         self.hil_port: int = slot.hil_port
-        self.api_port: int = slot.api_port
+        self.api_port: int = slot.api_port  # free for a MAVSDK/pymavlink program (udpin), as in PX4 SITL
+        self.onboard_port: int = slot.onboard_port  # the bridge's
         self.gcs_port: int = slot.gcs_port
         self.dir: Path = slot.dir
 
@@ -320,8 +321,8 @@ def start_fleet(n: int = 1, *, scenario: str | None = DEFAULT_SCENARIO, override
     cfg = load_config(scenario=scenario, overrides=ov)
     wd = Path(tempfile.mkdtemp(prefix="asmc-testkit-")) if workdir is None else Path(workdir)
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    ports = _distinct_udp_ports(2 * n + 1)
-    cfgs = vehicle_configs(cfg, n, endpoint, ports=[(ports[2 * k], ports[2 * k + 1]) for k in range(n)],
+    ports = _distinct_udp_ports(3 * n + 1)
+    cfgs = vehicle_configs(cfg, n, endpoint, ports=[tuple(ports[3 * k:3 * k + 3]) for k in range(n)],
                            gcs_port=ports[-1])
     from asmc_link.common import config as cfgmod
 

@@ -25,8 +25,9 @@ M = mavutil.mavlink
 
 def port_overrides() -> list[str]:
     """--set arguments giving one vehicle its own free HIL, GCS and API ports."""
-    hil, gcs, api = free_udp_port(), free_udp_port(), free_udp_port()
-    return ["--set", f"links.hil_port={hil}", "--set", f"links.gcs_port={gcs}", "--set", f"links.api_port={api}"]
+    hil, gcs, api, onboard = free_udp_port(), free_udp_port(), free_udp_port(), free_udp_port()
+    return ["--set", f"links.hil_port={hil}", "--set", f"links.gcs_port={gcs}", "--set", f"links.api_port={api}",
+            "--set", f"links.onboard_port={onboard}"]
 
 
 def fly(tmp_path: Path, *args: str, timeout: float = 240.0) -> tuple[subprocess.CompletedProcess, dict]:
@@ -183,8 +184,10 @@ class Vehicle:
 
         self.tmp = tmp_path
         self.hil, self.gcs_port, self.api_port = free_udp_port(), gcs_port, free_udp_port()
+        self.onboard_port = free_udp_port()
         cfg = load_config("hover-short", overrides=[
             f"links.hil_port={self.hil}", f"links.gcs_port={self.gcs_port}", f"links.api_port={self.api_port}",
+            f"links.onboard_port={self.onboard_port}",
             f"run.mode={mode}", f"run.speed={speed}", "run.autostart=false", *overrides])
         self.cfg = cfg
         path = tmp_path / "config.yaml"

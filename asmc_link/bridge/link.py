@@ -1,4 +1,4 @@
-"""The MAVLink client side of one vehicle: the UDP socket on ``links.api_port + i``, parsing with RxStats,
+"""The MAVLink client side of one vehicle: the UDP socket on ``links.onboard_port + i``, parsing with RxStats,
 following the vehicle's address (a restarted vehicle is followed once its old address was quiet for
 ADDR_HOLD_S; its ids from a second address meanwhile are a spoofer's and dropped), dropping other systems'
 frames, sequence-number gaps, and sending (signed when there is a key) with our own sequence numbers."""
@@ -39,7 +39,7 @@ class VehicleLink:
         links = cfg["links"]
         self.name = name
         self.host = links["host"]
-        self.port = links["api_port"] + instance
+        self.port = links["onboard_port"] + instance
         self.expected_sysid = instance + 1
         self.on_raw = on_raw
         self.on_address = on_address

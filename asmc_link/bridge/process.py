@@ -2,7 +2,8 @@
 
 Per vehicle (instance i, name ``mambo<i+1>`` unless configured) the bridge
 
-- listens on UDP ``links.host:links.api_port + i`` for the vehicle's MAVLink stream. The vehicle's address is
+- listens on UDP ``links.host:links.onboard_port + i`` (the controller's onboard link; the API port
+  14540+i stays free for MAVSDK programs) for the vehicle's MAVLink stream. The vehicle's address is
   learned from its frames: where they come from is where commands go (and it follows a restarted vehicle once
   its old address was quiet for ADDR_HOLD_S; meanwhile the vehicle's ids from a second address are dropped and
   counted, ``link.spoofed_frames``, as are other systems' frames, ``link.foreign_frames``);

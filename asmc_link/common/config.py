@@ -731,6 +731,7 @@ def instance_ports(cfg: dict[str, Any]) -> dict[str, Any]:
         "hil_port": links["hil_port"] + i,
         "gcs_port": links["gcs_port"],
         "api_port": links["api_port"] + i,
+        "onboard_port": links["onboard_port"] + i,
     }
 
 

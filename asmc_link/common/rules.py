@@ -445,6 +445,8 @@ RULES: tuple[Rule, ...] = (
          check=lambda v, c: _port_ok(v, c, False), expect="expected a port 1..65535"),
     Rule("links.api_port", "integer", "a UDP port, instance added", "API port base", "",
          check=lambda v, c: _port_ok(v, c, True), expect=_PORT_I),
+    Rule("links.onboard_port", "integer", "a UDP port, instance added", "onboard (bridge) port base", "",
+         check=lambda v, c: _port_ok(v, c, True), expect=_PORT_I),
     Rule("links.signing_key_env", "text", "an environment variable name", "signing key variable",
          check=lambda v, c: v == "" or bool(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", v)),
          expect="expected empty (no key from the environment) or an environment variable name"),

@@ -390,6 +390,7 @@ class Links(_S, frozen=True, forbid_unknown_fields=True):
     hil_port: int
     gcs_port: int
     api_port: int
+    onboard_port: int
     signing_key_file: str
     signing_key_env: str
     signing_unsigned: tuple[str, ...]

@@ -247,7 +247,8 @@ links:
   host: 127.0.0.1
   hil_port: 4560            # + instance; the controller listens, the simulator sends
   gcs_port: 14550           # the controller sends here and answers whoever talks from there
-  api_port: 14540           # + instance; the bridge listens
+  api_port: 14540           # + instance; the controller sends here, nothing of ours listens (MAVSDK, MAVProxy)
+  onboard_port: 14030       # + instance; the bridge listens (PX4's onboard link): stream out, commands in
   # MAVLink 2 signing (asmc_link/common/signing.py), the controller's GCS link and the bridge alike. The key: a file of
   # 64 hex digits, or a one-line passphrase whose SHA-256 is the key (MAVProxy's `signing setup`); "" = none.
   signing_key_file: ""

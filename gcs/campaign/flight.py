@@ -65,8 +65,8 @@ def flight_config(flight: Flight) -> dict:
 
 def with_free_ports(cfg: dict) -> dict:
     """``links.*`` on free loopback ports, instance 0, so concurrent flights on one machine never collide."""
-    hil, gcs, api = free_udp_ports(3, cfg["links"]["host"])
-    cfg["links"].update(instance=0, hil_port=hil, gcs_port=gcs, api_port=api)
+    hil, gcs, api, onboard = free_udp_ports(4, cfg["links"]["host"])
+    cfg["links"].update(instance=0, hil_port=hil, gcs_port=gcs, api_port=api, onboard_port=onboard)
     return cfg
 
 

@@ -13,7 +13,8 @@ def add_sim(sub) -> None:
                        description="Start N simulated vehicles in real time, each a simulator, a controller "
                                    "(waiting on the ground for commands) and a bridge onto the Zenoh bus; print "
                                    "their endpoints and serve until Ctrl-C. Instance i: sysid i+1, name "
-                                   "mambo<i+1>, HIL port 4560+i, API port 14540+i.")
+                                   "mambo<i+1>, HIL port 4560+i, API port 14540+i (free for MAVSDK "
+                                   "programs), onboard port 14030+i (the bridge).")
     p.add_argument("--vehicles", type=int, default=1, metavar="N", help="number of vehicles (default 1)")
     p.add_argument("--scenario", default="hover-short",
                    help="scenario loaded for mission-start (name or YAML path; default hover-short)")

@@ -230,6 +230,7 @@ def _fly_one(f: Flight, ports: _Ports | None) -> Flight:
         cfg["links"]["instance"] = 0
         cfg["links"]["hil_port"], cfg["links"]["gcs_port"], cfg["links"]["api_port"] = (
             ports.take(), ports.take(), ports.take())
+        cfg["links"]["onboard_port"] = ports.take()
     t0 = time.monotonic()
     try:
         f.result = fly_session(cfg, f.run_dir, show_progress=False)

@@ -1,8 +1,10 @@
 """`asmc-gcs sim`: N simulated vehicles on the bus, like PX4's `make px4_sitl` or ArduPilot's `sim_vehicle.py`.
 
-Instance i (docs/architecture.md, section 2): sysid i+1, name ``mambo<i+1>``, HIL port 4560+i, API port 14540+i, GCS
-port 14550. Each vehicle is three processes: ``python -m sitl`` (real time, forever), ``python -m
-asmc_link.onboard`` (``run.autostart=false``: it waits on the ground for arm and commands) and its own
+Instance i (docs/architecture.md, section 2): sysid i+1, name ``mambo<i+1>``, HIL port 4560+i, GCS port 14550 and API
+port 14540+i (as PX4 SITL: the controller sends there and nothing of ours listens, they are for QGroundControl and for
+MAVSDK/MAVProxy programs), onboard port 14030+i (PX4's onboard link: the bridge listens there).
+Each vehicle is three processes: ``python -m sitl`` (real time, forever), ``python -m asmc_link.onboard``
+(``run.autostart=false``: it waits on the ground for arm and commands) and its own
 ``python -m asmc_link.bridge`` (one bridge per vehicle, as the bridge's docstring recommends: its liveliness
 token then means "this vehicle's bridge is up", and one busy vehicle never delays another's commands).
 
@@ -54,6 +56,7 @@ class Slot:
     hil_port: int
     gcs_port: int
     api_port: int
+    onboard_port: int
     endpoint: str
     dir: Path
     cfg: dict
@@ -62,19 +65,21 @@ class Slot:
     def row(self) -> dict:
         return {"name": self.name, "sysid": self.sysid, "instance": self.instance,
                 "hil": f"udp:{self.host}:{self.hil_port}", "gcs": f"udp:{self.host}:{self.gcs_port}",
-                "api": f"udp:{self.host}:{self.api_port}", "zenoh": self.endpoint,
+                "api": f"udp:{self.host}:{self.api_port}", "onboard": f"udp:{self.host}:{self.onboard_port}",
+                "zenoh": self.endpoint,
                 "keys": f"asmc/{self.name}/**", "logs": str(self.dir), "seed": self.cfg["run"]["seed"]}
 
 
 def vehicle_configs(cfg: dict, n: int, endpoint: str, *, mode: str | None = "realtime", autostart: bool = False,
-                    ports: list[tuple[int, int]] | None = None, gcs_port: int | None = None,
+                    ports: list[tuple[int, ...]] | None = None, gcs_port: int | None = None,
                     seeds: list[int] | None = None) -> list[dict]:
     """Per-vehicle resolved configurations: instance i (sysid i+1), the bridge connecting to ``endpoint``.
 
     Seeds: each vehicle of a fleet its own, so no two share their noise and disturbances: ``seeds[k]`` when
     given, else ``run.seed + k`` (one vehicle keeps ``run.seed``, so its flight is the single-vehicle one).
 
-    ``ports``: explicit (hil_port, api_port) per vehicle (tests: free ports); default base + i. ``mode``:
+    ``ports``: explicit (hil_port, api_port[, onboard_port]) per vehicle (tests: free ports); default base + i.
+    ``mode``:
     run.mode for every vehicle (None: as configured)."""
     if seeds is not None and len(seeds) != n:
         raise FleetError(f"--seeds lists {len(seeds)} seed(s) for {n} vehicle(s): give one per vehicle")
@@ -89,8 +94,10 @@ def vehicle_configs(cfg: dict, n: int, endpoint: str, *, mode: str | None = "rea
         if n > 1:
             links["name"] = f"{base_name}{i + 1}" if base_name else ""
         if ports is not None:
-            hil, api = ports[k]
+            hil, api, *onboard = ports[k]
             links["hil_port"], links["api_port"] = hil - i, api - i
+            if onboard:
+                links["onboard_port"] = onboard[0] - i
         if gcs_port is not None:
             links["gcs_port"] = gcs_port
         if mode is not None:
@@ -115,7 +122,8 @@ class Fleet:
         for c, d in zip(cfgs, dirs, strict=True):
             p = cfgmod.instance_ports(c)
             self.slots.append(Slot(p["instance"], p["name"], p["sysid"], p["host"], p["hil_port"], p["gcs_port"],
-                                   p["api_port"], (c["zenoh"]["connect"] or c["zenoh"]["listen"] or [""])[0],
+                                   p["api_port"], p["onboard_port"],
+                                   (c["zenoh"]["connect"] or c["zenoh"]["listen"] or [""])[0],
                                    Path(d), c))
         names = [s.name for s in self.slots]
         if len(set(names)) != len(names):
@@ -242,10 +250,11 @@ def print_endpoints(slots: list[Slot], endpoint: str, hosting: bool, out=None) -
     """The endpoint table, plain text so it stays whole in any terminal width and in logs."""
     out = out or sys.stdout
     rows: list[tuple[str, ...]] = [
-        ("vehicle", "sysid", "seed", "HIL (sim->controller)", "GCS (QGC/MAVProxy)", "API (bridge)", "Zenoh keys")]
+        ("vehicle", "sysid", "seed", "HIL (sim->controller)", "GCS (QGC/MAVProxy)", "API (MAVSDK)",
+         "onboard (bridge)", "Zenoh keys")]
     for s in slots:
         r = s.row()
-        rows.append((s.name, str(s.sysid), str(r["seed"]), r["hil"], r["gcs"], r["api"], r["keys"]))
+        rows.append((s.name, str(s.sysid), str(r["seed"]), r["hil"], r["gcs"], r["api"], r["onboard"], r["keys"]))
     widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
     lines = [f"asmc-gcs sim: {len(slots)} vehicle{'s' if len(slots) != 1 else ''} up"]
     for k, row in enumerate(rows):

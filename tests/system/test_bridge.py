@@ -85,9 +85,10 @@ class Procs:
 
 def vehicle_args(**sets: object) -> list[str]:
     """Real-time hover-short on free ports, not armed, plus extra --set key=value pairs."""
-    hil, gcs_port, api = free_udp_port(), free_udp_port(), free_udp_port()
+    hil, gcs_port, api, onboard = free_udp_port(), free_udp_port(), free_udp_port(), free_udp_port()
     out = ["--scenario", "hover-short", "--set", f"links.hil_port={hil}", "--set", f"links.gcs_port={gcs_port}",
-           "--set", f"links.api_port={api}", "--set", "run.mode=realtime", "--set", "run.autostart=false"]
+           "--set", f"links.api_port={api}", "--set", f"links.onboard_port={onboard}",
+           "--set", "run.mode=realtime", "--set", "run.autostart=false"]
     for k, v in sets.items():
         out += ["--set", f"{k.replace('__', '.')}={v}"]
     return out
@@ -274,7 +275,7 @@ def test_bridge_without_vehicles_serves_two_names_and_exits_cleanly(stack, tmp_p
     procs = Procs(tmp_path)
     try:
         p = procs.start("bridge2", "-m", "asmc_link.bridge", "--vehicles", "2", "--names", "ghost1,ghost2",
-                        "--set", f"links.api_port={base}", "--set", f"zenoh.connect=['{endpoint}']")
+                        "--set", f"links.onboard_port={base}", "--set", f"zenoh.connect=['{endpoint}']")
         end = time.monotonic() + 10
         while not {"ghost1", "ghost2"} <= set(gs.live_vehicles(timeout=0.3)):
             procs.check_alive()
@@ -412,7 +413,8 @@ def test_router_carries_the_bus_between_clients(tmp_path):
     procs = Procs(tmp_path)
     try:
         time.sleep(0.3)
-        procs.start("bridge", "-m", "asmc_link.bridge", "--names", "far1", "--set", f"links.api_port={free_udp_port()}",
+        procs.start("bridge", "-m", "asmc_link.bridge", "--names", "far1",
+                    "--set", f"links.onboard_port={free_udp_port()}",
                     "--set", "zenoh.mode=client", "--set", f"zenoh.connect=['{endpoint}']")
         with GroundStation({"mode": "client", "listen": [], "connect": [endpoint], "config": {}}) as gs:
             end = time.monotonic() + 10

@@ -284,9 +284,11 @@ def test_fly_mambo1_through_the_cli_while_mambo2_stays_put(pair):
 
 def test_fly_two_vehicles_in_real_time_writes_two_run_dirs(tmp_path):
     hil, api, gcs = consecutive_udp_ports(2), consecutive_udp_ports(2), free_udp_port()
+    onboard = consecutive_udp_ports(2)
     cmd = [sys.executable, "-m", "gcs", "fly", "--vehicles", "2", "--realtime", "--duration", "5", "--scenario",
            "hover-short", "--json", "--output-dir", str(tmp_path), "--zenoh", f"tcp/127.0.0.1:{free_tcp_port()}",
-           "--set", f"links.hil_port={hil}", "--set", f"links.api_port={api}", "--set", f"links.gcs_port={gcs}"]
+           "--set", f"links.hil_port={hil}", "--set", f"links.api_port={api}", "--set", f"links.gcs_port={gcs}",
+           "--set", f"links.onboard_port={onboard}"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=90)
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = last_json(proc)
@@ -313,6 +315,7 @@ def test_sim_serves_vehicles_and_stops_cleanly_on_sigint(tmp_path):
     logs = tmp_path / "simlogs"
     cmd = [sys.executable, "-m", "gcs", "sim", "--vehicles", "1", "--zenoh", endpoint, "--log-dir", str(logs),
            "--set", f"links.hil_port={free_udp_port()}", "--set", f"links.api_port={free_udp_port()}",
+           "--set", f"links.onboard_port={free_udp_port()}",
            "--set", f"links.gcs_port={free_udp_port()}"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:

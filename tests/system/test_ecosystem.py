@@ -157,7 +157,8 @@ def test_sim_leaves_a_readable_tlog_and_the_onboard_log_per_vehicle(tmp_path):
     logs = tmp_path / "sim"
     cmd = [sys.executable, "-m", "gcs", "sim", "--vehicles", "2", "--json", "--log-dir", str(logs), "--zenoh",
            f"tcp/127.0.0.1:{free_tcp_port()}", "--set", f"links.hil_port={consecutive_udp_ports(2)}",
-           "--set", f"links.api_port={consecutive_udp_ports(2)}", "--set", f"links.gcs_port={free_udp_port()}"]
+           "--set", f"links.api_port={consecutive_udp_ports(2)}", "--set", f"links.gcs_port={free_udp_port()}",
+           "--set", f"links.onboard_port={consecutive_udp_ports(2)}"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         ready = json.loads(proc.stdout.readline() or "{}")

@@ -137,6 +137,7 @@ def _start_pair(tmp_path: Path, sim_hil_port: int, ctrl_hil_port: int, duration:
 
     gcs, api = free_udp_port(), free_udp_port()
     cfg = load_config("hover-short", overrides=[f"links.gcs_port={gcs}", f"links.api_port={api}",
+                                                f"links.onboard_port={free_udp_port()}",
                                                 "run.hil_timeout_ms=20", *overrides])
     cfg_path = tmp_path / "config.yaml"
     dump_config(cfg, cfg_path)

@@ -101,7 +101,8 @@ def _start_realtime_pair(tmp_path: Path, duration_s: float, overrides: list[str]
     tmp_path.mkdir(parents=True, exist_ok=True)
     cfg = load_config("hover-short", overrides=[
         f"links.hil_port={free_udp_port()}", f"links.gcs_port={free_udp_port()}",
-        f"links.api_port={free_udp_port()}", "run.mode=realtime", "run.speed=1.0", *overrides])
+        f"links.api_port={free_udp_port()}", f"links.onboard_port={free_udp_port()}",
+        "run.mode=realtime", "run.speed=1.0", *overrides])
     cfg_path = tmp_path / "config.yaml"
     dump_config(cfg, cfg_path)
     ctrl_log = tmp_path / "controller.log"

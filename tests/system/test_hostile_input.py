@@ -161,7 +161,7 @@ class Hover:
 
     @property
     def api_addr(self) -> tuple[str, int]:
-        return ("127.0.0.1", self.v.api_port)
+        return ("127.0.0.1", self.v.onboard_port)  # the bridge's socket (the onboard link)
 
     def status(self) -> dict:
         return self.v.status()
@@ -270,7 +270,7 @@ def test_malformed_datagrams_on_every_socket_are_dropped_and_counted(hover):
         and s["vehicle_errors_count"][0] - err0[0] >= hil_want
         and s["vehicle_errors_count"][2] - err0[2] >= gcs_want, timeout=10, what="the drops on the bus")
     assert st["link"]["frames"] > link0["frames"], "the bridge stopped taking the vehicle's frames"
-    assert st["link"]["kernel_drops"] == kernel_drops(hover.v.api_port)
+    assert st["link"]["kernel_drops"] == kernel_drops(hover.v.onboard_port)
     s1 = hover.tap.sys_status
     print(f"malformed: sent {len(batch)} per socket ({want_bad} bad frames); counted HIL "
           f"{s1.errors_count1 - s0.errors_count1}, GCS {s1.errors_count3 - s0.errors_count3}, bridge "

@@ -443,7 +443,8 @@ def test_restarted_controller_resyncs_a_lockstep_simulator(tmp_path):
 
     cfg = load_config("hover-short", overrides=[f"links.hil_port={free_udp_port()}",
                                                 f"links.gcs_port={free_udp_port()}",
-                                                f"links.api_port={free_udp_port()}"])
+                                                f"links.api_port={free_udp_port()}",
+                                                f"links.onboard_port={free_udp_port()}"])
     conf = tmp_path / "config.yaml"
     dump_config(cfg, conf)
 

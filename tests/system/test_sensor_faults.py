@@ -438,7 +438,8 @@ def test_total_loss_of_sensor_datagrams_in_real_time_cuts_the_motors(tmp_path):
     its HEARTBEAT then shows it disarmed."""
     hil, gcs, api = free_udp_port(), free_udp_port(), free_udp_port()
     cfg = load_config("hover-short", overrides=[
-        f"links.hil_port={hil}", f"links.gcs_port={gcs}", f"links.api_port={api}", "run.mode=realtime",
+        f"links.hil_port={hil}", f"links.gcs_port={gcs}", f"links.api_port={api}",
+        f"links.onboard_port={free_udp_port()}", "run.mode=realtime",
         "controller.failsafe.sensor_action=cut"])
     cfg_path = tmp_path / "config.yaml"
     dump_config(cfg, cfg_path)

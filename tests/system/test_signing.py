@@ -297,6 +297,7 @@ def test_env_key_and_allow_listed_unsigned_heartbeat(signed_vehicle, monkeypatch
 @pytest.mark.parametrize("prog", ["asmc_link.onboard", "asmc_link.bridge"])
 def test_bad_key_exits_2_with_one_line(tmp_path, prog):
     ports = [f"links.hil_port={free_udp_port()}", f"links.api_port={free_udp_port()}",
+             f"links.onboard_port={free_udp_port()}",
              f"links.gcs_port={free_udp_port()}"]
     empty = tmp_path / "empty.key"
     empty.write_text("")
@@ -326,7 +327,7 @@ def test_bridge_with_key_commands_and_rejects_spoofed_vehicle_frames(tmp_path, m
     monkeypatch.setenv("ASMC_SIGNING_KEY", PASSPHRASE)
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     common = vehicle_args(links__signing_key_file=key_file, links__name="signedb")
-    api_port = int(next(a for a in common if a.startswith("links.api_port=")).split("=")[1])
+    api_port = int(next(a for a in common if a.startswith("links.onboard_port=")).split("=")[1])  # the bridge's
     procs = Procs(tmp_path)
     gs = GroundStation(zcfg(listen=[endpoint])).open()
     spoof = Radio(("127.0.0.1", api_port), sysid=SYSID, compid=1)

@@ -143,7 +143,7 @@ def test_a_bridge_whose_port_is_taken_says_so_in_one_line():
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-        proc = subprocess.run([sys.executable, "-m", "asmc_link.bridge", "--set", f"links.api_port={port}",
+        proc = subprocess.run([sys.executable, "-m", "asmc_link.bridge", "--set", f"links.onboard_port={port}",
                                "--set", "zenoh.listen=[]", "--set", "zenoh.connect=[]"],
                               capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr

@@ -328,7 +328,7 @@ def test_vehicle_and_plant_params():
 def test_instance_ports():
     p = instance_ports(load_config(overrides=["links.instance=2"]))
     assert p == {"instance": 2, "sysid": 3, "compid": 1, "name": "mambo3", "host": "127.0.0.1",
-                 "hil_port": 4562, "gcs_port": 14550, "api_port": 14542}
+                 "hil_port": 4562, "gcs_port": 14550, "api_port": 14542, "onboard_port": 14032}
     assert instance_ports(load_config(overrides=["links.name=alpha"]))["name"] == "alpha"
     e = err(overrides=["links.hil_port=65535", "links.instance=1"])
     assert e.path == "links.hil_port"

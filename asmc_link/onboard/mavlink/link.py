@@ -4,8 +4,9 @@ to. This module is the socket, signing, the bounded read, addressing, STATUSTEXT
 protocols (streams, commands, setpoints, parameters, services); the vehicle (autopilot, commander, failsafe)
 decides everything, the link only reports what it heard and sends what the vehicle says.
 
-One ephemeral UDP socket sends to the GCS port (QGC/MAVProxy, 14550) and the API port (the bridge / MAVSDK,
-14540+i), and to whoever else talks to it (up to MAX_PEERS senders of a valid frame); everything goes to all of
+One ephemeral UDP socket sends to the GCS port (QGC/MAVProxy, 14550), the API port (MAVSDK/MAVProxy programs,
+14540+i; nothing of ours listens there, as in PX4 SITL) and the onboard port (the bridge, 14030+i: PX4's onboard
+link), and to whoever else talks to it (up to MAX_PEERS senders of a valid frame); everything goes to all of
 them. Telemetry is scheduled on vehicle time (the simulator's clock), so lockstep and real time give the same
 stream per simulated second; with no sensor steps, HEARTBEAT and SYS_STATUS go on by the wall clock and requests
 are still served. A flight-state change sends HEARTBEAT and EXTENDED_SYS_STATE at once (and HOME_POSITION after
@@ -82,7 +83,7 @@ class GcsLink:
         except OSError:
             pass
         self.sock.setblocking(False)
-        self.dests = [(host, ports["gcs_port"]), (host, ports["api_port"])]
+        self.dests = [(host, ports["gcs_port"]), (host, ports["api_port"]), (host, ports["onboard_port"])]
         self.peers: list[tuple[str, int]] = []
         self.rx = RxStats()
         self.settings = autopilot.settings
