@@ -116,7 +116,7 @@ class Simulator:
         baro = self.baro.sample(plant) if k % self.baro_every == 0 else None
         imu = self.imu.sample(plant)
         flow = self.flow.sample(plant) if k % self.flow_every == 0 else None
-        if self.mocap is not None:  # not in the datagram: kept for the caller
+        if self.mocap is not None:  # sent in this step's datagram (encode) and kept for the caller
             self.mocap_sample = m = self.mocap.sample(plant.state, k * self.dt_s)
             if m is not None:
                 self.last_mocap = m
@@ -125,9 +125,14 @@ class Simulator:
         return s if self.sensor_faults is None else self.sensor_faults.apply(k, s)
 
     def encode(self, mav, s: SensorSample) -> bytes:
-        """One HIL datagram: DISTANCE_SENSOR, HIL_STATE_QUATERNION and OPTICAL_FLOW when due, then HIL_SENSOR."""
+        """One HIL datagram: DISTANCE_SENSOR, HIL_STATE_QUATERNION, OPTICAL_FLOW and ATT_POS_MOCAP (a motion-capture
+        sample delivered at this step, stamped with its capture time) when due, then HIL_SENSOR."""
         t_us = s.time_usec
         out = []
+        m = self.mocap_sample
+        if m is not None and self.mocap is not None:
+            x, y, z = m.position_ned_m
+            out.append(pack(mav, mav.att_pos_mocap_encode(int(round(m.t_capture_s * 1e6)), list(m.q), x, y, z)))
         if s.sonar is not None:
             d, valid = s.sonar
             cm = min(65535, max(0, int(round(d * 100.0)))) if valid else self.sonar_max_cm + 1

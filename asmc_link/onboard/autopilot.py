@@ -152,7 +152,8 @@ class Autopilot:
             state = self.state
             st = self._status = VehicleStatus(
                 self._last_us or 0, state, state != FlightState.DISARMED, self.est, self.ref, self.setpoint,
-                self.out, self.motors_norm, tuple(self.health.lost), horizontal_of(self.estimator))
+                self.out, self.motors_norm, tuple(self.health.lost), horizontal_of(self.estimator),
+                bool(getattr(self.estimator, "position_ok", False)))
         return st
 
     def prearm_ok(self) -> bool:
@@ -378,7 +379,7 @@ class Autopilot:
                 self.coasted_steps += gap - 1
                 for _ in range(gap - 1):
                     estimator.update(step.gyro, step.accel, None, None, None, None, on_ground)
-        est = estimator.update(step.gyro, step.accel, mag, pressure, sonar, flow, on_ground)
+        est = estimator.update(step.gyro, step.accel, mag, pressure, sonar, flow, on_ground, step.mocap)
         self.est = est
         if self.autostart and self.state == FlightState.DISARMED:
             self.autostart = False

@@ -1,9 +1,10 @@
 """Controller side of the HIL link (PX4 simulator convention, docs/architecture.md, section 3).
 
-The simulator sends, per step k, one datagram: optional DISTANCE_SENSOR, HIL_STATE_QUATERNION and OPTICAL_FLOW,
-then HIL_SENSOR whose `time_usec` is the step's simulated time. The controller answers each HIL_SENSOR with one
-HIL_ACTUATOR_CONTROLS carrying the same `time_usec`, motor speeds / w_max in controls[0..3], the armed bit in
-`mode` and bit 0 of `flags` set in lockstep.
+The simulator sends, per step k, one datagram: optional DISTANCE_SENSOR, HIL_STATE_QUATERNION, OPTICAL_FLOW and
+ATT_POS_MOCAP (motion capture, sensors.mocap, stamped with its capture time), then HIL_SENSOR whose `time_usec`
+is the step's simulated time. The controller answers each HIL_SENSOR with one HIL_ACTUATOR_CONTROLS carrying
+the same `time_usec`, motor speeds / w_max in controls[0..3], the armed bit in `mode` and bit 0 of `flags` set
+in lockstep.
 
 Lockstep bookkeeping is by `time_usec`: a step already answered (the simulator resent it because our answer was
 lost) gets the cached answer again without running the control law twice; a step from the future (one was
@@ -53,6 +54,9 @@ class SensorStep(NamedTuple):
     # OPTICAL_FLOW of this step: (flow_comp_m_x, flow_comp_m_y, quality), body-frame horizontal velocity in
     # m/s, angular-rate compensated; quality 0 = invalid. None: no sample this step
     flow: tuple[float, float, int] | None = None
+    # ATT_POS_MOCAP of this step: (north_m, east_m, down_m, lag_s), lag_s = this step's time - the capture time
+    # (>= 0). None: no sample this step (mocap off, between samples, or a dropout)
+    mocap: tuple[float, float, float, float] | None = None
 
 
 @dataclass
@@ -67,6 +71,13 @@ class HilStats:
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def _mocap_of(m: tuple[int, float, float, float] | None, t_us: int) -> tuple[float, float, float, float] | None:
+    """(north, east, down, lag_s) of an ATT_POS_MOCAP for the step at t_us; None if absent or stamped after it."""
+    if m is None or m[0] > t_us:
+        return None
+    return m[1], m[2], m[3], (t_us - m[0]) * 1e-6
 
 
 class HilLink:
@@ -89,6 +100,7 @@ class HilLink:
         self._answers: OrderedDict[int, bytes] = OrderedDict()
         self._sonar: tuple[float, bool] | None = None
         self._flow: tuple[float, float, int] | None = None
+        self._mocap: tuple[int, float, float, float] | None = None  # (capture time_usec, x, y, z) of this datagram
         self._truth = None
         self._recv = self.sock.recvfrom
         self._controls = [0.0] * 16
@@ -162,6 +174,8 @@ class HilLink:
                 self._flow = (m.flow_comp_m_x, m.flow_comp_m_y, m.quality)
             elif t == "HIL_STATE_QUATERNION":
                 self._truth = m
+            elif t == "ATT_POS_MOCAP":
+                self._mocap = (m.time_usec, m.x, m.y, m.z)
         return step
 
     def _sensor(self, m, addr) -> SensorStep | None:
@@ -180,11 +194,11 @@ class HilLink:
                 if cached is not None:
                     self.sock.sendto(cached, addr)
                 self.stats.duplicates += 1
-                self._sonar = self._truth = self._flow = None
+                self._sonar = self._truth = self._flow = self._mocap = None
                 return None
             elif self.lockstep:
                 self.stats.out_of_order += 1
-                self._sonar = self._truth = self._flow = None
+                self._sonar = self._truth = self._flow = self._mocap = None
                 return None
             else:
                 self.stats.lost += (t_us - nxt) // (self.step_us or 1)
@@ -207,8 +221,9 @@ class HilLink:
             self._sonar,
             self._truth,
             self._flow,
+            _mocap_of(self._mocap, t_us),
         )
-        self._sonar = self._truth = self._flow = None
+        self._sonar = self._truth = self._flow = self._mocap = None
         self.stats.steps += 1
         return step
 

@@ -25,6 +25,7 @@ class VehicleStatus(NamedTuple):
     motors_norm: tuple[float, float, float, float]
     sensors_lost: tuple[bool, ...]  # per health.IMU .. health.FLOW
     horizontal: tuple[float, float, float, float]  # x, y, vx, vy NED from the estimator where it has them, else 0
+    position_ok: bool = False  # the horizontal position is absolute (motion capture), not dead-reckoned
 
     @property
     def target(self) -> tuple[float, float, float, float, float]:

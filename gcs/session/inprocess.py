@@ -12,9 +12,9 @@ from asmc_link.onboard.hil_link import SensorStep
 from sitl.sim import Simulator
 
 
-def to_step(s) -> SensorStep:
+def to_step(s, mocap: Any = None) -> SensorStep:
     """What the controller would decode from the simulator's datagram (sonar without the cm rounding, flow
-    without the float32 rounding)."""
+    without the float32 rounding); ``mocap``: the Simulator's ``mocap_sample`` of this step (ATT_POS_MOCAP)."""
     ax, ay, az, gx, gy, gz = s.imu
     f = s.flow
     miss = s.missing  # a sensor fault's dropout: what HilLink makes of clear fields_updated bits
@@ -22,7 +22,8 @@ def to_step(s) -> SensorStep:
     return SensorStep(s.time_usec, nan3 if miss & (0b111 << 3) else (gx, gy, gz),
                       nan3 if miss & 0b111 else (ax, ay, az), None if miss & (0b111 << 6) else s.mag,
                       s.baro[0] if s.baro is not None else None, s.sonar, None,
-                      (f[0], f[1], f[3]) if f is not None else None)
+                      (f[0], f[1], f[3]) if f is not None else None,
+                      None if mocap is None else (*mocap.position_ned_m, mocap.t_s - mocap.t_capture_s))
 
 
 def fly_in_process(cfg: dict, duration_s: float, record: bool = False):
@@ -37,7 +38,7 @@ def fly_in_process(cfg: dict, duration_s: float, record: bool = False):
     perf = time.perf_counter
     t0 = perf()
     for _ in range(n):
-        step = to_step(sim.sample())
+        step = to_step(sim.sample(), sim.mocap_sample)
         if record:
             rows.append((sim.t_s, list(sim.plant.state), None))
         a = perf()

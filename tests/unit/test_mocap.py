@@ -68,19 +68,29 @@ def test_deterministic_for_a_seed():
     assert run(cfg, 10.0, 3)[1] != run(cfg, 10.0, 5)[1]
 
 
-def test_the_simulator_keeps_samples_behind_the_switch_and_sends_nothing_new():
+def test_the_simulator_sends_each_delivered_sample_as_att_pos_mocap_and_changes_nothing_else():
     cfg = load_config("hover-short", overrides=["sensors.mocap.enabled=true", "sensors.mocap.rate_hz=50"])
     sim = Simulator(cfg)
     base = Simulator(load_config("hover-short"))
-    from asmc_link.common.mavio import new_mav
+    from asmc_link.common.mavio import RxStats, new_mav, parse_datagram
 
     mav_a, mav_b = new_mav(1, 158), new_mav(1, 158)
     got = 0
     for _ in range(100):
         a, b = sim.sample(), base.sample()
         assert a == b  # the sensors and their random streams are untouched
-        assert sim.encode(mav_a, a) == base.encode(mav_b, b)  # the datagram is the same
-        got += sim.mocap_sample is not None
+        ma = parse_datagram(new_mav(2, 1), sim.encode(mav_a, a), RxStats())
+        mb = parse_datagram(new_mav(2, 1), base.encode(mav_b, b), RxStats())
+        mocap = [m for m in ma if m.get_type() == "ATT_POS_MOCAP"]
+        assert [m.get_type() for m in ma if m.get_type() != "ATT_POS_MOCAP"] == [m.get_type() for m in mb]
+        s = sim.mocap_sample
+        if s is None:
+            assert not mocap
+        else:  # one ATT_POS_MOCAP, stamped with the capture time, NED position (float32)
+            (m,) = mocap
+            assert m.time_usec == round(s.t_capture_s * 1e6) < a.time_usec
+            assert (m.x, m.y, m.z) == pytest.approx(s.position_ned_m, abs=1e-6)
+        got += s is not None
         sim.step((0.0,) * 4, False)
         base.step((0.0,) * 4, False)
     assert got == 25  # 50 Hz from a 200 Hz loop (captures at steps 0, 4, ..., 96, 2 steps late)

@@ -16,6 +16,11 @@ The first usable sample initialises both: tilt from the accelerometer, yaw from 
 (or `reset(initial_yaw_rad)`), velocity zero, altitude from the sonar when valid, else
 AltitudeConfig.initial_altitude_m (landed). Until then `update` returns an all-zero Estimate. Invalid
 inputs are rejected and counted (see `counters`), never fused.
+Horizontal position (issue 10, position.py's `PositionEstimator`, `position`): predicted every tick with the world
+horizontal acceleration (R f)_{n,e} from the attitude filter's R and the specific force; corrected with motion
+capture when a sample arrives (latency compensated), else with the flow's world velocity (dead reckoning; on the
+ground without mocap a zero-velocity measurement keeps it from drifting). `position_ned`, `horizontal_velocity_ned`
+and `position_ok` (absolute: mocap) report it.
 """
 
 from __future__ import annotations
@@ -26,6 +31,12 @@ from typing import Any
 from asmc_link.onboard.control.base import Estimate
 from asmc_link.onboard.estimation.altitude import AltitudeConfig, AltitudeFilter
 from asmc_link.onboard.estimation.attitude import AttitudeConfig, AttitudeFilter
+from asmc_link.onboard.estimation.position import (
+    PositionConfig,
+    PositionEstimator,
+    accel_from_dcm,
+    flow_to_world_dcm,
+)
 
 _ZERO = Estimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
@@ -36,12 +47,13 @@ class Estimator:
     """Attitude, velocity and altitude estimation from HIL_SENSOR / DISTANCE_SENSOR / OPTICAL_FLOW samples."""
 
     def __init__(self, att_cfg: AttitudeConfig, alt_cfg: AltitudeConfig, g_m_s2: float = 9.81,
-                 p0_pa: float = 101325.0, dt_s: float = 0.005) -> None:
+                 p0_pa: float = 101325.0, dt_s: float = 0.005, pos_cfg: PositionConfig | None = None) -> None:
         self.g = float(g_m_s2)
         self.dt = float(dt_s)
         self.p0 = float(p0_pa)
         self.attitude = AttitudeFilter(att_cfg, self.g, self.dt)
         self.altitude = AltitudeFilter(alt_cfg, self.p0, self.dt)
+        self.position = PositionEstimator(pos_cfg or PositionConfig(), self.dt)
         self._initial_yaw: float | None = None
         self.last = _ZERO
 
@@ -60,12 +72,14 @@ class Estimator:
         g = float(prof.get("g_m_s2", 9.81))
         p0 = float(sensors.get("baro", {}).get("ground_pressure_pa", 101325.0))
         rate = float(cfg.get("run", {}).get("control_rate_hz", 200.0))
-        return cls(att, alt, g, p0, 1.0 / rate)
+        pos = PositionConfig.from_dict(est.get("position"))
+        return cls(att, alt, g, p0, 1.0 / rate, pos)
 
     def reset(self, initial_yaw_rad: float | None = None) -> None:
         """Uninitialised again (counters cleared); the next sample initialises, with this yaw if given."""
         self.attitude.reset()
         self.altitude.reset()
+        self.position.reset()
         self._initial_yaw = initial_yaw_rad
         self.last = _ZERO
 
@@ -97,11 +111,13 @@ class Estimator:
 
     def update(self, gyro: Vec3, accel: Vec3, mag: Vec3 | None, pressure_pa: float | None,
                sonar: tuple[float, bool] | float | None,
-               flow: tuple[float, float, int] | None = None, landed: bool = False) -> Estimate:
+               flow: tuple[float, float, int] | None = None, landed: bool = False,
+               mocap: tuple[float, float, float, float] | None = None) -> Estimate:
         """One tick. gyro rad/s FRD, accel specific force m/s^2 FRD, mag gauss FRD (None: no sample),
         pressure Pa or None, sonar (distance_m, valid) or a bare distance (valid if finite) or None,
         flow (vx_body m/s, vy_body m/s, quality; 0 = invalid) from the optical flow or None.
-        landed: the autopilot knows the vehicle rests on the ground (disarmed, or armed before take-off)."""
+        landed: the autopilot knows the vehicle rests on the ground (disarmed, or armed before take-off).
+        mocap: (north_m, east_m, down_m, lag_s) of a motion-capture sample delivered this tick, or None."""
         att = self.attitude
         alt = self.altitude
         if not att.initialized:
@@ -123,6 +139,7 @@ class Estimator:
                 else:
                     d, ok = _sonar_pair(sonar)
                     alt.update_sonar(d, ok, R[8])
+            self._horizontal(R, accel, flow, landed, mocap)
         # the vertical channel is the altitude filter's (see the module docstring)
         att.vz_innovation = -alt.v - att.vd
         R = att.R
@@ -132,6 +149,41 @@ class Estimator:
                        att.p, att.q, att.r)
         self.last = est
         return est
+
+    def _horizontal(self, R: Any, accel: Vec3, flow: tuple[float, float, int] | None, landed: bool,
+                    mocap: tuple[float, float, float, float] | None) -> None:
+        """The horizontal position filter's tick (module docstring)."""
+        pos = self.position
+        fx, fy, fz = accel
+        if fx == fx and fy == fy and fz == fz:  # (not NaN: an accelerometer sample this tick)
+            an, ae = accel_from_dcm(R, fx, fy, fz)
+            pos.predict(an, ae)
+        else:
+            pos.predict(0.0, 0.0)
+        if mocap is not None:
+            pos.update_mocap(mocap[0], mocap[1], pos.t_s - mocap[3])
+        elif not pos.position_ok:
+            if landed:
+                pos.update_flow(0.0, 0.0)  # resting on the ground: zero velocity (no drift before take-off)
+            elif flow is not None and flow[2] > 0:
+                vn, ve = flow_to_world_dcm(R, flow[0], flow[1], -self.altitude.v)
+                pos.update_flow(vn, ve)
+
+    @property
+    def position_ned(self) -> tuple[float, float]:
+        """Horizontal position (north, east) m of the position filter: absolute when `position_ok` (mocap)."""
+        p = self.position
+        return p.pn, p.pe
+
+    @property
+    def horizontal_velocity_ned(self) -> tuple[float, float]:
+        p = self.position
+        return p.vn, p.ve
+
+    @property
+    def position_ok(self) -> bool:
+        """The horizontal position is absolute (a mocap sample fused within estimator.position.mocap_timeout_s)."""
+        return self.position.position_ok
 
     # ------------------------------------------------------------------ diagnostics
     @property

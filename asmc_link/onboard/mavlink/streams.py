@@ -158,6 +158,11 @@ def sensor_bits(st: VehicleStatus, t_us: int, seen: SensorSeen, stalled: bool,
                 health &= ~M.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW
         if prearm_ok():
             health |= M.MAV_SYS_STATUS_PREARM_CHECK
+    if st.position_ok:  # an absolute position (motion capture): MAVSDK's is_local/global_position_ok follow the GPS bit
+        pos = M.MAV_SYS_STATUS_SENSOR_VISION_POSITION | M.MAV_SYS_STATUS_SENSOR_GPS
+        present |= pos
+        enabled |= pos
+        health |= pos
     return present, enabled, health
 
 
