@@ -421,6 +421,8 @@ RULES: tuple[Rule, ...] = (
                           f"{c.get('controller.limits.max_tilt_rad')!r} rad"),
     Rule("controller.position.yaw_rate_max_rad_s", "number", "a slew rate; the yaw authority is 0.15 rad/s^2",
          "yaw reference slew limit", "rad/s", 0.0, 10.0, True),
+    Rule("controller.position.max_distance_m", "number", "a horizontal geofence around home; a lab is a few metres",
+         "position setpoint radius from home", "m", 0.0, 1000.0, True),
     # ---- scenario -------------------------------------------------------------------------------------------------
     Rule("scenario.name", "text", "it names the run directory", "scenario name",
          check=_name(r"[A-Za-z0-9_][A-Za-z0-9_.-]*"),

@@ -344,6 +344,7 @@ class PositionLoop(_S, frozen=True, forbid_unknown_fields=True):
     max_accel_m_s2: float
     max_tilt_rad: float
     yaw_rate_max_rad_s: float
+    max_distance_m: float
 
 
 class Controller(msgspec.Struct, frozen=True):

@@ -229,6 +229,7 @@ controller:
     max_accel_m_s2: 3.0
     max_tilt_rad: 0.35        # <= controller.limits.max_tilt_rad
     yaw_rate_max_rad_s: 1.0   # yaw reference slews toward the setpoint's yaw at most this fast
+    max_distance_m: 10.0      # horizontal geofence: a position setpoint farther than this from home is refused
 
 scenario:
   name: default

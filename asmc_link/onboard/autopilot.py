@@ -20,6 +20,13 @@ level descent: all four motors at OPEN_LOOP_THRUST of the nominal hover thrust f
 estimated altitude takes at that thrust, plus OPEN_LOOP_SETTLE_S, then motors off. Sensor lost/back transitions
 are events (STATUSTEXT), reported in the air only (sonar and flow not below QUIET_ALT_M: below their range).
 
+Position hold (issue 10): while the horizontal position estimate is absolute (motion capture,
+`Estimator.position_ok`), TAKEOFF holds the point where it started, FLYING and LANDING hold the point where the takeoff
+ended, or the last position setpoint (`set_position_setpoint`, SET_POSITION_TARGET_LOCAL_NED), through
+`control.position.PositionController` (controller.position.*): it makes the roll/pitch references, altitude and yaw
+stay the setpoint's. An attitude setpoint with a tilt ends the hold (the paper's altitude/attitude mode); without an
+absolute position that mode is all there is, as before. MISSION flies the scenario's schedule, unchanged.
+
 The state's number is the HEARTBEAT custom_mode (and MAV_CMD_DO_SET_MODE's custom mode). Commands arrive through
 the GCS link and are decided by `commander.Commander`, which asks `deny_<command>` first: None means allowed, a
 string is the reason for a denial, and then nothing changes. The command methods themselves only act. The GCS-loss
@@ -39,6 +46,7 @@ from asmc_link.common.protocol import FlightState
 from asmc_link.common.scenario import ReferenceSchedule
 from asmc_link.onboard.control.base import ControlOutput, Estimate, Reference
 from asmc_link.onboard.control.factory import make_controller
+from asmc_link.onboard.control.position import PositionController, PositionGains, PositionSetpoint
 from asmc_link.onboard.estimation.estimator import Estimator
 from asmc_link.onboard.events import Event, critical, info, warning
 from asmc_link.onboard.failsafe import FenceFailsafe, GcsLossFailsafe
@@ -79,6 +87,7 @@ HIL_SILENCE_MIN_S = 0.5  # no sensor datagram at all: at least this long (wall),
                          # loaded machine is not taken for a dead simulator
 MAX_COAST_STEPS = 20  # a gap of up to this many lost sensor steps (real time) is integrated on the held IMU
                       # sample; a longer one is a stall or a restart and is not bridged
+LAND_HOLD_MIN_ALT_M = 0.1  # landing holds the position above this estimated altitude, level below it
 QUIET_ALT_M = 0.15  # below this estimated altitude sonar and flow losses are expected (their minimum range)
 REPORT_LOW = REPORT_ALL & ~((1 << SONAR) | (1 << FLOW))
 NO_EVENTS: tuple[Event, ...] = ()
@@ -136,6 +145,9 @@ class Autopilot:
         self.settings = AutopilotSettings.from_config(cfg)
         self.gcs_loss = GcsLossFailsafe(self.settings, wall_clock)
         self.fence = FenceFailsafe(self.settings)
+        self.position_gains = PositionGains.from_config(cfg)
+        self.position_ctrl = PositionController(self.position_gains, self.nominal.g_m_s2)
+        self.hold_ne: tuple[float, float] | None = None  # the horizontal point held (NED m), None: attitude mode
 
     def apply_settings(self) -> None:
         """The settings changed (PARAM_SET): rates and the sensor failsafe follow them."""
@@ -259,6 +271,7 @@ class Autopilot:
         self._imu_fs = self._alt_fs = self._link_fs = self._open_loop = False
         self._motors_off_s = None
         self.gcs_loss.on_arm(self._last_us or 0)
+        self.hold_ne = None
         self.events.append(info("Armed"))
 
     def disarm(self, landed: bool = False) -> None:
@@ -277,6 +290,7 @@ class Autopilot:
         self.setpoint = (altitude_m, 0.0, 0.0, yaw)
         self.state = FlightState.TAKEOFF
         self._status = None
+        self._hold_here(yaw)
         self.events.append(info(f"Takeoff to {altitude_m:.2f} m"))
 
     def land(self, failsafe: bool = False) -> None:
@@ -292,14 +306,42 @@ class Autopilot:
     def set_setpoint(self, altitude_m: float, roll_rad: float, pitch_rad: float, yaw_rad: float) -> None:
         self.setpoint = (altitude_m, roll_rad, pitch_rad, yaw_rad)
         self._status = None
+        if roll_rad != 0.0 or pitch_rad != 0.0:
+            self.hold_ne = None  # a tilt asked for: the attitude mode
+        elif self.hold_ne is None and self.state == FlightState.MISSION:
+            self._hold_here(yaw_rad)
         if self.state in (FlightState.MISSION, FlightState.TAKEOFF):
             self.state = FlightState.FLYING
+
+    @property
+    def position_ok(self) -> bool:
+        """The horizontal position estimate is absolute (motion capture): position hold and setpoints possible."""
+        return self.estimator.position_ok
+
+    def _hold_here(self, yaw_rad: float) -> None:
+        """Hold the estimated horizontal position from now, if it is absolute (else the attitude mode stays)."""
+        if self.estimator.position_ok:
+            self.hold_ne = self.estimator.position_ned
+            self.position_ctrl.reset(yaw_rad)
+        else:
+            self.hold_ne = None
+
+    def set_position_setpoint(self, north_m: float, east_m: float, altitude_m: float, yaw_rad: float) -> None:
+        """Fly to and hold (north, east) NED at altitude_m, yaw_rad (the commander checked it)."""
+        if self.hold_ne is None:
+            self.position_ctrl.reset(self.est.psi_rad if self.est else yaw_rad)
+        self.hold_ne = (float(north_m), float(east_m))
+        self.set_setpoint(altitude_m, 0.0, 0.0, yaw_rad)
 
     def hold(self) -> None:
         """Hold the current reference (altitude and attitude) as the setpoint: TAKEOFF/MISSION -> FLYING."""
         r = self.ref
         self.setpoint = (r.z[0], r.phi[0], r.theta[0], r.psi[0])
         self._status = None
+        if self.estimator.position_ok:  # hold the position (the one held already, else here), level
+            if self.hold_ne is None:
+                self._hold_here(r.psi[0])
+            self.setpoint = (r.z[0], 0.0, 0.0, r.psi[0])
         if self.state != FlightState.FLYING:
             self.state = FlightState.FLYING
             self.events.append(info(f"Holding {r.z[0]:.2f} m"))
@@ -307,6 +349,7 @@ class Autopilot:
     def mission_start(self) -> None:
         self.mission_t0_s = self.t_s
         self.mission_done = False
+        self.hold_ne = None
         if self.state == FlightState.ARMED:
             self.controller.reset()
         self.state = FlightState.MISSION
@@ -332,14 +375,33 @@ class Autopilot:
             if self._ramp_z >= sp[0] and self.est is not None and abs(self.est.z_m - sp[0]) < 0.05:
                 self.state = FlightState.FLYING
                 self.events.append(info("Takeoff complete"))
+                if self.hold_ne is None:
+                    self._hold_here(sp[3])
             v = self.climb_rate_m_s if self._ramp_z < sp[0] else 0.0
-            return Reference((self._ramp_z, v, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (sp[3], 0.0, 0.0))
+            return self._position_hold(
+                Reference((self._ramp_z, v, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (sp[3], 0.0, 0.0)))
         if st in (FlightState.LANDING, FlightState.FAILSAFE):
             self._ramp_z = max(LAND_FLOOR_M, self._ramp_z - self.descent_rate_m_s * self.dt_s)
             yaw = self.est.psi_rad if self.est else 0.0
-            return Reference((self._ramp_z, -self.descent_rate_m_s, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
-                             (yaw, 0.0, 0.0))
-        return self._hold_ref(*sp)
+            ref = Reference((self._ramp_z, -self.descent_rate_m_s, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                            (yaw, 0.0, 0.0))
+            if st == FlightState.LANDING and self.est is not None and self.est.z_m > LAND_HOLD_MIN_ALT_M:
+                return self._position_hold(ref)
+            return ref
+        return self._position_hold(self._hold_ref(*sp))
+
+    def _position_hold(self, ref: Reference) -> Reference:
+        """`ref` with the roll/pitch references of the position loop toward `hold_ne`, while the position is
+        absolute; else `ref` as it is (the attitude mode)."""
+        hold = self.hold_ne
+        est = self.est
+        if hold is None or est is None or not self.estimator.position_ok:
+            return ref
+        p = self.estimator.position
+        r = self.position_ctrl.step(p.pn, p.pe, p.vn, p.ve, est.psi_rad,
+                                    PositionSetpoint(hold[0], hold[1], ref.z[0], ref.psi[0], 0.0, 0.0, ref.z[1]),
+                                    self.dt_s)
+        return Reference(ref.z, r.phi, r.theta, ref.psi)
 
     def _check_touchdown(self) -> None:
         est = self.est

@@ -140,3 +140,24 @@ class Commander:
             return reason
         self.ap.set_setpoint(float(alt_m), float(roll_rad), float(pitch_rad), float(yaw_rad))
         return None
+
+    def position_setpoint(self, north_m: float, east_m: float, alt_m: float, yaw_rad: float) -> str | None:
+        """Fly to and hold a horizontal position (NED, m, the mocap frame) at alt_m, yaw_rad: None if accepted,
+        else the reason (nothing changed). Needs an absolute position (motion capture) and a point inside the
+        geofence: the altitude fence and controller.position.max_distance_m around home (the origin)."""
+        ap = self.ap
+        reason = ap.deny_setpoint()
+        if reason is None and not finite(north_m, east_m):
+            reason = "position not finite"
+        if reason is None:
+            reason = setpoint_problem(self.settings, alt_m, 0.0, 0.0, yaw_rad)
+        if reason is None:
+            r = ap.position_gains.max_distance_m
+            if math.hypot(north_m, east_m) > r:
+                reason = f"({north_m:.2f}, {east_m:.2f}) m outside the {r:g} m geofence radius"
+        if reason is None and not ap.position_ok:
+            reason = "no absolute position (motion capture)"
+        if reason is not None:
+            return reason
+        ap.set_position_setpoint(float(north_m), float(east_m), float(alt_m), float(yaw_rad))
+        return None

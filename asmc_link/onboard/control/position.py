@@ -48,6 +48,7 @@ class PositionGains:
     max_accel_m_s2: float = 3.0
     max_tilt_rad: float = 0.35
     yaw_rate_max_rad_s: float = 1.0
+    max_distance_m: float = 10.0  # the commander's horizontal geofence for position setpoints (not used here)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> PositionGains:
@@ -58,7 +59,8 @@ class PositionGains:
             raise ValueError(f"controller.position.{unknown[0]}: unknown key, expected one of {', '.join(names)}")
         g = cls(**{k: float(v) for k, v in d.items()})
         if not (g.kp_pos_1_s >= 0 and g.max_speed_m_s > 0 and g.kp_vel_1_s >= 0 and g.ki_vel_1_s2 >= 0
-                and g.max_accel_m_s2 > 0 and 0 < g.max_tilt_rad < math.pi / 2 and g.yaw_rate_max_rad_s > 0):
+                and g.max_accel_m_s2 > 0 and 0 < g.max_tilt_rad < math.pi / 2 and g.yaw_rate_max_rad_s > 0
+                and g.max_distance_m > 0):
             raise ValueError(f"controller.position: gains >= 0, limits > 0, max_tilt_rad in (0, pi/2): {g}")
         return g
 

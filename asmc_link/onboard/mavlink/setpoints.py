@@ -1,6 +1,7 @@
 """Offboard setpoints: SET_ATTITUDE_TARGET (quaternion -> roll, pitch, yaw; rates and thrust are not used: altitude
-holds) and SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED; z -> altitude, yaw; x, y, velocities,
-accelerations are not controlled and ignored), honouring the type_mask ignore bits. The vehicle (commander)
+holds) and SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED; x, y -> the point the position loop holds, which
+needs motion capture; z -> altitude, yaw; velocities and accelerations are ignored), honouring the type_mask ignore
+bits (a NaN in an ignored field is legal; a used field must be finite). The vehicle (commander)
 checks and flies them; a rejected one changes nothing and gets a WARNING STATUSTEXT (the same reason at most once
 per SETPOINT_TEXT_GAP_S of wall time); an accepted one is echoed (MAVLink has no ACK for setpoints) as
 POSITION_TARGET_LOCAL_NED and ATTITUDE_TARGET, once per socket read: for the last one accepted in it."""
@@ -59,7 +60,9 @@ class SetpointProtocol:
         mask = m.type_mask
         use_z = not mask & M.POSITION_TARGET_TYPEMASK_Z_IGNORE
         use_yaw = not mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-        if not use_z and not use_yaw:
+        use_x = not mask & M.POSITION_TARGET_TYPEMASK_X_IGNORE
+        use_y = not mask & M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+        if not use_z and not use_yaw and not use_x and not use_y:
             return
         alt, roll, pitch, yaw = self.commander.base_setpoint()
         if use_z:
@@ -69,6 +72,21 @@ class SetpointProtocol:
             alt = -m.z
         if use_yaw:
             yaw = m.yaw
+        if use_x or use_y:
+            if (use_x and not finite(m.x)) or (use_y and not finite(m.y)):
+                self._reject("x/y not finite")
+                return
+            hold = self.commander.ap.hold_ne
+            here = hold if hold is not None else self.commander.ap.estimator.position_ned
+            north = float(m.x) if use_x else here[0]
+            east = float(m.y) if use_y else here[1]
+            reason = self.commander.position_setpoint(north, east, alt, yaw)
+            if reason is not None:
+                self._reject(reason)
+                return
+            self._flush()
+            self.echo_target = (float(alt), 0.0, 0.0, 0.0, float(yaw))
+            return
         self._apply(alt, roll, pitch, yaw)
 
     def send_echo(self, t_us: int) -> None:
