@@ -26,6 +26,9 @@ ended, or the last position setpoint (`set_position_setpoint`, SET_POSITION_TARG
 `control.position.PositionController` (controller.position.*): it makes the roll/pitch references, altitude and yaw
 stay the setpoint's. An attitude setpoint with a tilt ends the hold (the paper's altitude/attitude mode); without an
 absolute position that mode is all there is, as before. MISSION flies the scenario's schedule, unchanged.
+A velocity setpoint (`set_velocity_setpoint`, SET_POSITION_TARGET_LOCAL_NED with vx, vy used) flies the velocity
+loop (`step_velocity`) while setpoints keep coming; VELOCITY_SETPOINT_TIMEOUT_S without one (PX4's offboard loss
+time) holds the position where the vehicle is then.
 
 The state's number is the HEARTBEAT custom_mode (and MAV_CMD_DO_SET_MODE's custom mode). Commands arrive through
 the GCS link and are decided by `commander.Commander`, which asks `deny_<command>` first: None means allowed, a
@@ -46,7 +49,12 @@ from asmc_link.common.protocol import FlightState
 from asmc_link.common.scenario import ReferenceSchedule
 from asmc_link.onboard.control.base import ControlOutput, Estimate, Reference
 from asmc_link.onboard.control.factory import make_controller
-from asmc_link.onboard.control.position import PositionController, PositionGains, PositionSetpoint
+from asmc_link.onboard.control.position import (
+    PositionController,
+    PositionGains,
+    PositionSetpoint,
+    VelocitySetpoint,
+)
 from asmc_link.onboard.estimation.estimator import Estimator
 from asmc_link.onboard.events import Event, critical, info, warning
 from asmc_link.onboard.failsafe import FenceFailsafe, GcsLossFailsafe
@@ -87,6 +95,7 @@ HIL_SILENCE_MIN_S = 0.5  # no sensor datagram at all: at least this long (wall),
                          # loaded machine is not taken for a dead simulator
 MAX_COAST_STEPS = 20  # a gap of up to this many lost sensor steps (real time) is integrated on the held IMU
                       # sample; a longer one is a stall or a restart and is not bridged
+VELOCITY_SETPOINT_TIMEOUT_S = 0.5  # no velocity setpoint for this long: hold the position (PX4 offboard loss)
 LAND_HOLD_MIN_ALT_M = 0.1  # landing holds the position above this estimated altitude, level below it
 QUIET_ALT_M = 0.15  # below this estimated altitude sonar and flow losses are expected (their minimum range)
 REPORT_LOW = REPORT_ALL & ~((1 << SONAR) | (1 << FLOW))
@@ -148,6 +157,8 @@ class Autopilot:
         self.position_gains = PositionGains.from_config(cfg)
         self.position_ctrl = PositionController(self.position_gains, self.nominal.g_m_s2)
         self.hold_ne: tuple[float, float] | None = None  # the horizontal point held (NED m), None: attitude mode
+        self.vel_ne: tuple[float, float] | None = None  # velocity setpoint (NED m/s) flown instead of hold_ne
+        self._vel_t_s = 0.0  # vehicle time of the last velocity setpoint
 
     def apply_settings(self) -> None:
         """The settings changed (PARAM_SET): rates and the sensor failsafe follow them."""
@@ -271,7 +282,7 @@ class Autopilot:
         self._imu_fs = self._alt_fs = self._link_fs = self._open_loop = False
         self._motors_off_s = None
         self.gcs_loss.on_arm(self._last_us or 0)
-        self.hold_ne = None
+        self.hold_ne = self.vel_ne = None
         self.events.append(info("Armed"))
 
     def disarm(self, landed: bool = False) -> None:
@@ -307,7 +318,7 @@ class Autopilot:
         self.setpoint = (altitude_m, roll_rad, pitch_rad, yaw_rad)
         self._status = None
         if roll_rad != 0.0 or pitch_rad != 0.0:
-            self.hold_ne = None  # a tilt asked for: the attitude mode
+            self.hold_ne = self.vel_ne = None  # a tilt asked for: the attitude mode
         elif self.hold_ne is None and self.state == FlightState.MISSION:
             self._hold_here(yaw_rad)
         if self.state in (FlightState.MISSION, FlightState.TAKEOFF):
@@ -320,6 +331,7 @@ class Autopilot:
 
     def _hold_here(self, yaw_rad: float) -> None:
         """Hold the estimated horizontal position from now, if it is absolute (else the attitude mode stays)."""
+        self.vel_ne = None
         if self.estimator.position_ok:
             self.hold_ne = self.estimator.position_ned
             self.position_ctrl.reset(yaw_rad)
@@ -331,7 +343,17 @@ class Autopilot:
         if self.hold_ne is None:
             self.position_ctrl.reset(self.est.psi_rad if self.est else yaw_rad)
         self.hold_ne = (float(north_m), float(east_m))
+        self.vel_ne = None
         self.set_setpoint(altitude_m, 0.0, 0.0, yaw_rad)
+
+    def set_velocity_setpoint(self, vn_m_s: float, ve_m_s: float, altitude_m: float, yaw_rad: float) -> None:
+        """Fly at (vn, ve) NED m/s, altitude_m, yaw_rad while setpoints keep coming (the commander checked it)."""
+        if self.hold_ne is None and self.vel_ne is None:
+            self.position_ctrl.reset(self.est.psi_rad if self.est else yaw_rad)
+        self.set_setpoint(altitude_m, 0.0, 0.0, yaw_rad)
+        self.hold_ne = self.estimator.position_ned  # (where the vehicle is: what a lost setpoint stream holds)
+        self.vel_ne = (float(vn_m_s), float(ve_m_s))
+        self._vel_t_s = self.t_s
 
     def hold(self) -> None:
         """Hold the current reference (altitude and attitude) as the setpoint: TAKEOFF/MISSION -> FLYING."""
@@ -349,7 +371,7 @@ class Autopilot:
     def mission_start(self) -> None:
         self.mission_t0_s = self.t_s
         self.mission_done = False
-        self.hold_ne = None
+        self.hold_ne = self.vel_ne = None
         if self.state == FlightState.ARMED:
             self.controller.reset()
         self.state = FlightState.MISSION
@@ -398,6 +420,16 @@ class Autopilot:
         if hold is None or est is None or not self.estimator.position_ok:
             return ref
         p = self.estimator.position
+        vel = self.vel_ne
+        if vel is not None:
+            if self.t_s - self._vel_t_s <= VELOCITY_SETPOINT_TIMEOUT_S:
+                r = self.position_ctrl.step_velocity(p.vn, p.ve, est.psi_rad,
+                                                     VelocitySetpoint(vel[0], vel[1], ref.z[0], ref.psi[0], ref.z[1]),
+                                                     self.dt_s)
+                return Reference(ref.z, r.phi, r.theta, ref.psi)
+            self.vel_ne = None  # the setpoint stream stopped: hold here
+            self.hold_ne = hold = (p.pn, p.pe)
+            self.events.append(warning("Velocity setpoints lost: holding position"))
         r = self.position_ctrl.step(p.pn, p.pe, p.vn, p.ve, est.psi_rad,
                                     PositionSetpoint(hold[0], hold[1], ref.z[0], ref.psi[0], 0.0, 0.0, ref.z[1]),
                                     self.dt_s)

@@ -161,3 +161,25 @@ class Commander:
             return reason
         ap.set_position_setpoint(float(north_m), float(east_m), float(alt_m), float(yaw_rad))
         return None
+
+    def velocity_setpoint(self, vn_m_s: float, ve_m_s: float, alt_m: float, yaw_rad: float) -> str | None:
+        """Fly at a horizontal velocity (NED m/s; the position loop's speed limit applies) at alt_m, yaw_rad while
+        setpoints keep coming: None if accepted, else the reason (nothing changed). Needs an absolute position
+        (what a lost setpoint stream holds) and a vehicle inside the horizontal geofence."""
+        ap = self.ap
+        reason = ap.deny_setpoint()
+        if reason is None and not finite(vn_m_s, ve_m_s):
+            reason = "velocity not finite"
+        if reason is None:
+            reason = setpoint_problem(self.settings, alt_m, 0.0, 0.0, yaw_rad)
+        if reason is None and not ap.position_ok:
+            reason = "no absolute position (motion capture)"
+        if reason is None:
+            n, e = ap.estimator.position_ned
+            r = ap.position_gains.max_distance_m
+            if math.hypot(n, e) > r and n * vn_m_s + e * ve_m_s > 0.0:
+                reason = f"outside the {r:g} m geofence radius: only a velocity back toward home"
+        if reason is not None:
+            return reason
+        ap.set_velocity_setpoint(float(vn_m_s), float(ve_m_s), float(alt_m), float(yaw_rad))
+        return None

@@ -95,3 +95,24 @@ def test_position_setpoints_are_checked():
     assert "geofence radius" in (f.cm.position_setpoint(20.0, 0.0, 0.5, 0.0) or "")
     assert "outside geofence" in (f.cm.position_setpoint(0.0, 0.0, 30.0, 0.0) or "")
     assert f.ap.hold_ne == hold  # a refusal changes nothing
+
+
+def test_velocity_setpoints_fly_the_velocity_loop_and_their_loss_holds_the_position():
+    f = Flight("disturbance.wind.enabled=false")
+    f.run(1.0)
+    f.cm.arm()
+    f.cm.takeoff(0.5)
+    f.run(5.0)
+    track = []
+    for _ in range(60):  # 3 s of setpoints at 20 Hz (an offboard stream), 0.3 m/s north
+        assert f.cm.velocity_setpoint(0.3, 0.0, 0.5, 0.0) is None
+        track += f.run(0.05)
+    n0, n1 = track[-200][0], track[-1][0]  # the last second
+    assert (n1 - n0) == pytest.approx(0.3, abs=0.05) and abs(track[-1][1]) < 0.05
+    stop_n = n1
+    after = f.run(4.0)
+    assert f.ap.vel_ne is None and f.ap.hold_ne is not None
+    assert any(e.text == "Velocity setpoints lost: holding position" for e in f.ap.take_events())
+    assert abs(after[-1][0] - stop_n) < 0.25  # stopped where the stream ended (plus the braking distance)
+    assert abs(after[-1][0] - after[-200][0]) < 0.02  # and holds
+    assert f.cm.velocity_setpoint(math.inf, 0.0, 0.5, 0.0) == "velocity not finite"

@@ -1,7 +1,8 @@
 """Offboard setpoints: SET_ATTITUDE_TARGET (quaternion -> roll, pitch, yaw; rates and thrust are not used: altitude
 holds) and SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED; x, y -> the point the position loop holds, which
-needs motion capture; z -> altitude, yaw; velocities and accelerations are ignored), honouring the type_mask ignore
-bits (a NaN in an ignored field is legal; a used field must be finite). The vehicle (commander)
+needs motion capture; else vx, vy -> the velocity loop while they keep coming; z -> altitude, yaw; vz and
+accelerations are ignored), honouring the type_mask ignore bits (a NaN in an ignored field is legal; a used field
+must be finite). The vehicle (commander)
 checks and flies them; a rejected one changes nothing and gets a WARNING STATUSTEXT (the same reason at most once
 per SETPOINT_TEXT_GAP_S of wall time); an accepted one is echoed (MAVLink has no ACK for setpoints) as
 POSITION_TARGET_LOCAL_NED and ATTITUDE_TARGET, once per socket read: for the last one accepted in it."""
@@ -62,7 +63,8 @@ class SetpointProtocol:
         use_yaw = not mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
         use_x = not mask & M.POSITION_TARGET_TYPEMASK_X_IGNORE
         use_y = not mask & M.POSITION_TARGET_TYPEMASK_Y_IGNORE
-        if not use_z and not use_yaw and not use_x and not use_y:
+        use_v = not mask & M.POSITION_TARGET_TYPEMASK_VX_IGNORE or not mask & M.POSITION_TARGET_TYPEMASK_VY_IGNORE
+        if not use_z and not use_yaw and not use_x and not use_y and not use_v:
             return
         alt, roll, pitch, yaw = self.commander.base_setpoint()
         if use_z:
@@ -81,6 +83,19 @@ class SetpointProtocol:
             north = float(m.x) if use_x else here[0]
             east = float(m.y) if use_y else here[1]
             reason = self.commander.position_setpoint(north, east, alt, yaw)
+            if reason is not None:
+                self._reject(reason)
+                return
+            self._flush()
+            self.echo_target = (float(alt), 0.0, 0.0, 0.0, float(yaw))
+            return
+        if use_v:
+            vn = m.vx if not mask & M.POSITION_TARGET_TYPEMASK_VX_IGNORE else 0.0
+            ve = m.vy if not mask & M.POSITION_TARGET_TYPEMASK_VY_IGNORE else 0.0
+            if not finite(vn, ve):
+                self._reject("vx/vy not finite")
+                return
+            reason = self.commander.velocity_setpoint(float(vn), float(ve), alt, yaw)
             if reason is not None:
                 self._reject(reason)
                 return
