@@ -57,3 +57,33 @@ def test_position_setpoint_over_mavlink_with_mocap(asmc_fleet):
         assert max(math.hypot(n - 0.5, e) for n, e, _ in track[-10:]) < 0.05
     finally:
         conn.close()
+
+
+VELOCITY_ONLY = (M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                 | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                 | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                 | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+
+
+def test_velocity_setpoint_stream_over_mavlink_then_its_loss_holds(asmc_fleet):
+    (v,) = asmc_fleet(1, scenario="free-flight-hover", overrides=["disturbance.wind.enabled=false"])
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{v.api_port}", source_system=250)
+    try:
+        assert conn.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None
+        assert v.command("arm")["ok"] and v.command("takeoff", altitude_m=0.5)["ok"]
+        _positions(conn, v.sysid, 6.0)
+        nan = float("nan")
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:  # an offboard stream: 20 Hz, 0.3 m/s north, z held at 0.5 m
+            conn.mav.set_position_target_local_ned_send(0, v.sysid, 1, M.MAV_FRAME_LOCAL_NED, VELOCITY_ONLY,
+                                                        nan, nan, -0.5, 0.3, 0.0, nan, nan, nan, nan, 0.0, nan)
+            time.sleep(0.05)
+        txt = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=5,
+                              condition="'Velocity setpoints lost' in STATUSTEXT.text")
+        assert txt is not None
+        track = _positions(conn, v.sysid, 3.0)
+        n_end = track[-1][0]
+        assert 0.3 < n_end < 1.0, track[-5:]  # about 0.6 m flown, then held
+        assert abs(track[-1][0] - track[-10][0]) < 0.03
+    finally:
+        conn.close()
