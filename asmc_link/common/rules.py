@@ -424,6 +424,8 @@ RULES: tuple[Rule, ...] = (
                           f"{c.get('controller.limits.max_tilt_rad')!r} rad"),
     Rule("controller.position.yaw_rate_max_rad_s", "number", "a slew rate; the yaw authority is 0.15 rad/s^2",
          "yaw reference slew limit", "rad/s", 0.0, 10.0, True),
+    Rule("controller.position.max_distance_m", "number", "a horizontal geofence around home; a lab is a few metres",
+         "position setpoint radius from home", "m", 0.0, 1000.0, True),
     # ---- scenario -------------------------------------------------------------------------------------------------
     Rule("scenario.name", "text", "it names the run directory", "scenario name",
          check=_name(r"[A-Za-z0-9_][A-Za-z0-9_.-]*"),
@@ -447,6 +449,8 @@ RULES: tuple[Rule, ...] = (
     Rule("links.gcs_port", "integer", "a UDP port", "GCS port", "",
          check=lambda v, c: _port_ok(v, c, False), expect="expected a port 1..65535"),
     Rule("links.api_port", "integer", "a UDP port, instance added", "API port base", "",
+         check=lambda v, c: _port_ok(v, c, True), expect=_PORT_I),
+    Rule("links.onboard_port", "integer", "a UDP port, instance added", "onboard (bridge) port base", "",
          check=lambda v, c: _port_ok(v, c, True), expect=_PORT_I),
     Rule("links.signing_key_env", "text", "an environment variable name", "signing key variable",
          check=lambda v, c: v == "" or bool(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", v)),

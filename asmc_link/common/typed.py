@@ -345,6 +345,7 @@ class PositionLoop(_S, frozen=True, forbid_unknown_fields=True):
     max_accel_m_s2: float
     max_tilt_rad: float
     yaw_rate_max_rad_s: float
+    max_distance_m: float
 
 
 class Controller(msgspec.Struct, frozen=True):
@@ -391,6 +392,7 @@ class Links(_S, frozen=True, forbid_unknown_fields=True):
     hil_port: int
     gcs_port: int
     api_port: int
+    onboard_port: int
     signing_key_file: str
     signing_key_env: str
     signing_unsigned: tuple[str, ...]

@@ -235,6 +235,7 @@ controller:
     max_accel_m_s2: 3.0
     max_tilt_rad: 0.35        # <= controller.limits.max_tilt_rad
     yaw_rate_max_rad_s: 1.0   # yaw reference slews toward the setpoint's yaw at most this fast
+    max_distance_m: 10.0      # horizontal geofence: a position setpoint farther than this from home is refused
 
 scenario:
   name: default
@@ -253,7 +254,8 @@ links:
   host: 127.0.0.1
   hil_port: 4560            # + instance; the controller listens, the simulator sends
   gcs_port: 14550           # the controller sends here and answers whoever talks from there
-  api_port: 14540           # + instance; the bridge listens
+  api_port: 14540           # + instance; the controller sends here, nothing of ours listens (MAVSDK, MAVProxy)
+  onboard_port: 14030       # + instance; the bridge listens (PX4's onboard link): stream out, commands in
   # MAVLink 2 signing (asmc_link/common/signing.py), the controller's GCS link and the bridge alike. The key: a file of
   # 64 hex digits, or a one-line passphrase whose SHA-256 is the key (MAVProxy's `signing setup`); "" = none.
   signing_key_file: ""
