@@ -41,6 +41,7 @@ import numpy as np  # noqa: E402
 from asmc_link.common.config import load_config  # noqa: E402
 from asmc_link.onboard.autopilot import Autopilot  # noqa: E402
 from gcs.analysis.metrics import compute_metrics  # noqa: E402
+from gcs.campaign.tune import SPACES  # noqa: E402
 from gcs.session.inprocess import to_step  # noqa: E402
 from sitl.sim import Simulator  # noqa: E402
 
@@ -48,48 +49,8 @@ CHANNELS = ("z", "phi", "theta", "psi")
 RISE_MIN = 1.5
 FALL_MAX = 0.5
 
+# The search spaces live once, in the Optuna tuner that replaces this script (gcs/campaign/tune.py):
 # {"vary": {channel: {gain: [lo, hi]}}, "tie": {"theta": "phi"}}; gains not listed keep the base value.
-SPACES: dict[str, dict] = {
-    "asmc": {  # pi_min fixed at 0.01; alpha > 1/2 (Theorem 1) and kappa > 0.01 (kappa Pi above Pi dt)
-        "vary": {
-            "z": {"lam": [0.5, 20.0], "alpha": [1.0, 150.0], "beta": [1.0, 150.0], "pi_bar": [3.0, 300.0],
-                  "kappa": [0.03, 1.0], "pi0": [0.1, 10.0], "boundary_layer": [0.01, 0.3]},
-            "phi": {"lam": [0.3, 10.0], "alpha": [1.0, 150.0], "beta": [1.0, 150.0], "pi_bar": [3.0, 300.0],
-                    "kappa": [0.03, 1.0], "pi0": [0.1, 10.0], "boundary_layer": [0.01, 0.3]},
-            "psi": {"lam": [0.1, 10.0], "alpha": [0.6, 30.0], "beta": [0.3, 30.0], "pi_bar": [1.0, 100.0],
-                    "kappa": [0.03, 1.0], "pi0": [0.02, 1.0], "boundary_layer": [0.01, 0.3]},
-        },
-        "tie": {"theta": "phi"},
-    },
-    "smc": {
-        "vary": {
-            "z": {"lam": [0.3, 20.0], "k": [0.2, 50.0], "boundary_layer": [0.005, 0.5]},
-            "phi": {"lam": [0.3, 10.0], "k": [0.2, 50.0], "boundary_layer": [0.005, 0.5]},
-            "psi": {"lam": [0.05, 3.0], "k": [0.02, 3.0], "boundary_layer": [0.005, 0.5]},
-        },
-        "tie": {"theta": "phi"},
-    },
-    "fts": {  # q = 0.6, r = 0.5, eps = 0.01 fixed by hand
-        "vary": {
-            "z": {"c1": [0.3, 2.0], "a": [0.5, 2.5], "b": [0.05, 1.0], "k1": [1.0, 8.0], "k2": [0.1, 3.0],
-                  "gamma": [1.0, 40.0], "sigma": [0.003, 0.1], "rho0": [0.3, 2.0], "boundary_layer": [0.02, 0.2]},
-            "phi": {"gamma": [0.5, 20.0], "sigma": [0.003, 0.1], "rho0": [0.2, 1.5],
-                    "boundary_layer": [0.02, 0.2], "k1": [2.0, 8.0], "c1": [0.5, 1.2], "a": [0.6, 1.3]},
-            "psi": {"gamma": [0.05, 2.0], "sigma": [0.01, 0.3], "boundary_layer": [0.02, 0.2]},
-        },
-        "tie": {"theta": "phi"},
-    },
-    "pid": {
-        "vary": {
-            "z": {"k_outer": [2.0, 12.0], "rate_max": [0.4, 2.0], "kp": [5.0, 25.0], "ki": [1.0, 25.0]},
-            "phi": {"k_outer": [1.0, 6.0], "rate_max": [0.5, 3.0], "kp": [8.0, 50.0], "ki": [0.5, 15.0],
-                    "kd": [0.0, 0.1]},
-            "psi": {"k_outer": [0.2, 3.0], "rate_max": [0.1, 1.0], "kp": [0.5, 6.0], "ki": [0.05, 0.8],
-                    "i_max": [0.03, 0.3]},
-        },
-        "tie": {"theta": "phi"},
-    },
-}
 
 
 def euler(q) -> tuple[float, float, float]:
