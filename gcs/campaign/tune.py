@@ -53,7 +53,8 @@ FAILED_J = 100.0
 DEFAULT_REFERENCE = {"z": 0.05, "phi": 0.05, "theta": 0.05, "psi": 0.2}
 TUNE_KEYS = {"scenario", "seeds", "duration_s", "reference", "effort_weight", "mechanism_penalty", "set", "space"}
 
-# The gain search spaces (bench/tune_gains.py, the earlier random search, imports them from here): {"vary": {channel: {gain: [lo, hi]}}, "tie": {"theta": "phi"}}
+# The gain search spaces (bench/tune_gains.py, the earlier random search, imports them from here):
+# {"vary": {channel: {gain: [lo, hi]}}, "tie": {"theta": "phi"}}
 SPACES: dict[str, dict] = {
     "asmc": {  # pi_min fixed at 0.01; alpha > 1/2 (Theorem 1) and kappa > 0.01 (kappa Pi above Pi dt)
         "vary": {
