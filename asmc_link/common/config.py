@@ -171,11 +171,22 @@ def _yaml_load(text: str, source: str) -> Any:
         where = f"line {mark.line + 1}: " if mark is not None else ""
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
         raise ConfigError(source, "", f"invalid YAML: {where}{problem}") from None
+    except RecursionError:  # 100 000 nested brackets: the parser recurses per level
+        raise ConfigError(source, "", "invalid YAML: nested too deeply") from None
+
+
+MAX_FILE_BYTES = 1 << 20  # a configuration or scenario file: 1 MiB is a hundred times the defaults
 
 
 def _read_yaml_file(path: Path, source: str) -> dict[str, Any]:
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as f:  # bounded: --config /dev/zero must not read for ever
+            raw = f.read(MAX_FILE_BYTES + 1)
+        if len(raw) > MAX_FILE_BYTES:
+            raise ConfigError(source, "", f"larger than {MAX_FILE_BYTES // 1024} KiB: not a configuration file")
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(source, "", "not UTF-8 text") from None
     except FileNotFoundError:
         raise ConfigError(source, "", "no such file") from None
     except OSError as e:

@@ -148,3 +148,16 @@ def test_a_bridge_whose_port_is_taken_says_so_in_one_line():
                               capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert "cannot listen on udp" in proc.stderr
+
+
+@pytest.mark.parametrize("make, needle", [
+    (lambda p: p.write_text("a: " + "[" * 100_000), "nested too deeply"),
+    (lambda p: None, "larger than"),  # /dev/zero: endless
+])
+def test_a_hostile_configuration_file_is_one_line_and_exit_2(tmp_path, make, needle):
+    path = tmp_path / "deep.yaml"
+    make(path)
+    target = str(path) if path.exists() else "/dev/zero"
+    proc = subprocess.run([sys.executable, "-m", "sitl", "--config", target], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and needle in proc.stderr and "Traceback" not in proc.stderr, proc.stderr[-500:]

@@ -166,7 +166,7 @@ def test_out_of_range_message_format(tmp_path):
     ("sensors.sonar.rate_hz=60", "sensors.sonar.rate_hz", "divides run.control_rate_hz"),
     ("sensors.baro.rate_hz=0", "sensors.baro.rate_hz", "divides"),
     ("run.truth_rate_hz=30", "run.truth_rate_hz", "divides"),
-    ("run.physics_rate_multiple=0", "run.physics_rate_multiple", ">= 1"),
+    ("run.physics_rate_multiple=0", "run.physics_rate_multiple", "in [1, 20]"),
     ("run.actuator_delay_steps=2", "run.actuator_delay_steps", "0 or 1"),
     ("run.mode=fast", "run.mode", "lockstep, realtime"),
     ("run.speed=0", "run.speed", "> 0"),
@@ -180,7 +180,7 @@ def test_out_of_range_message_format(tmp_path):
     ("links.hil_port=0", "links.hil_port", "1..65535"),
     ("links.gcs_port=70000", "links.gcs_port", "1..65535"),
     ("vehicle.profile=tiny", "vehicle.profile", "paper"),
-    ("scenario.duration_s=0", "scenario.duration_s", "> 0"),
+    ("scenario.duration_s=0", "scenario.duration_s", "in (0, 86400]"),
 ])
 def test_ranges(item, path, words):
     e = err(overrides=[item])
