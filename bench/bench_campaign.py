@@ -26,8 +26,8 @@ from gcs.campaign.tune import load_tune, run_tune
 from gcs.session.fly import fly_session
 
 
-def flights(n: int, duration_s: float) -> list[Flight]:
-    return [Flight("hover-short", ("asmc", "smc")[i % 2], 1 + i // 2, 0, (), (), duration_s) for i in range(n)]
+def flights(n: int, duration_s: float, runner: str = "processes", scenario: str = "hover-short") -> list[Flight]:
+    return [Flight(scenario, ("asmc", "smc")[i % 2], 1 + i // 2, 0, (), (), duration_s, runner) for i in range(n)]
 
 
 def campaign(fs: list[Flight], workers: int, root: Path) -> dict:
@@ -58,6 +58,8 @@ def main(argv=None) -> int:
     ap.add_argument("--flights", type=int, default=8)
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--in-process-duration", type=float, default=60.0,
+                    help="simulated seconds of each in-process flight (the 1 vs 2 worker comparison without UDP)")
     a = ap.parse_args(argv)
     fs = flights(a.flights, a.duration)
     with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
@@ -70,6 +72,11 @@ def main(argv=None) -> int:
         out["bare_fly_session"] = b
         out["campaign"] = [c1, c2]
         out["speedup_2_vs_1"] = round(c1["wall_s"] / c2["wall_s"], 2)
+        # in-process flights (one core each): the same comparison where a flight does not already use two cores
+        fi = flights(a.flights, a.in_process_duration, "in-process", "paper-study")
+        i1, i2 = campaign(fi, 1, root / "ip"), campaign(fi, 2, root / "ip")
+        out["campaign_in_process"] = {"scenario": "paper-study", "duration_s": a.in_process_duration,
+                                      "runs": [i1, i2], "speedup_2_vs_1": round(i1["wall_s"] / i2["wall_s"], 2)}
         out["engine_overhead_per_flight_s"] = round(c1["wall_s"] / len(fs) - b["per_flight_s"], 3)
         spec = load_tune("smc", None, scenario="hover-short", seeds=[1], duration_s=a.duration)
         t0 = time.monotonic()
