@@ -59,6 +59,15 @@ def add_commands(sub) -> None:
     t.set_defaults(func=cmd_tune)
 
 
+def _require_campaign_extra() -> None:
+    """One line, exit 2, when Dask or Optuna is missing (they are the `campaign` extra, not dependencies)."""
+    import importlib.util
+
+    missing = [m for m in ("distributed", "optuna", "scipy") if importlib.util.find_spec(m) is None]
+    if missing:
+        raise CommandError(f"this needs {', '.join(missing)}: pip install -e '.[campaign]'", 2)
+
+
 def _engine_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="use this Dask scheduler (default: a "
                                                                   "LocalCluster, one process per core)")
@@ -104,6 +113,7 @@ def _engine(args: argparse.Namespace):
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    _require_campaign_extra()
     from rich.console import Console
 
     from gcs.campaign.engine import prune_runs, run_campaign
@@ -137,6 +147,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    _require_campaign_extra()
     from gcs.campaign.report import write_report
     from gcs.campaign.store import StoreError
 
@@ -150,6 +161,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    _require_campaign_extra()
     from gcs.campaign.report import export
     from gcs.campaign.store import StoreError
 
@@ -166,6 +178,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
+    _require_campaign_extra()
     from rich.console import Console
 
     from gcs.campaign.tune import TuneError, load_tune, run_tune
