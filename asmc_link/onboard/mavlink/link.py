@@ -1,4 +1,4 @@
-"""The controller's face toward ground stations (DESIGN.md section 3, GCS link and API link): a generic MAVLink
+"""The controller's face toward ground stations (docs/architecture.md, section 4): a generic MAVLink
 autopilot (MAV_AUTOPILOT_GENERIC, MAV_TYPE_QUADROTOR, component 1) that MAVProxy, MAVSDK and QGroundControl talk
 to. This module is the socket, signing, the bounded read, addressing, STATUSTEXT out and the composition of the
 protocols (streams, commands, setpoints, parameters, services); the vehicle (autopilot, commander, failsafe)
