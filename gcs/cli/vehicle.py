@@ -487,7 +487,6 @@ def _with_meta(params: list[dict]) -> list[dict]:
     """Units, range, description and enum values beside each PARAM_VALUE, from the rule table (MAVLink carries
     none of it: QGC reads it from metadata files)."""
     from asmc_link.common.config import load_config
-    from asmc_link.common.rules import bounds_text  # noqa: F401  (the same text the vehicle's refusals use)
     from asmc_link.onboard.params import meta_by_name
 
     metas = meta_by_name(load_config())

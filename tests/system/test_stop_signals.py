@@ -8,6 +8,7 @@ synchronise on events: the simulator's log growing, the process exiting.
 from __future__ import annotations
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -134,7 +135,7 @@ def test_param_values_print_at_their_float32_precision():
 
     widened = struct.unpack("<f", struct.pack("<f", 0.8))[0]
     assert widened != 0.8 and f32_shortest(widened) == 0.8
-    assert f32_shortest(2.5) == 2.5 and f32_shortest(float("nan")) != f32_shortest(float("nan"))
+    assert f32_shortest(2.5) == 2.5 and math.isnan(f32_shortest(float("nan")))  # NaN passes through, no error
 
 
 def test_a_bridge_whose_port_is_taken_says_so_in_one_line():
