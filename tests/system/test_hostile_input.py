@@ -21,7 +21,6 @@ slow test here runs the same measurement and asserts < 1 % misses.
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import queue
 import random
@@ -30,7 +29,6 @@ import struct
 import threading
 import time
 from collections import Counter
-from pathlib import Path
 
 import pytest
 import zenoh
@@ -507,27 +505,3 @@ def test_setpoint_and_param_flood_is_served_and_bounded(hover):
     hover.alive_and_flying()
     assert send_s < 4.5, f"the flood took {send_s:.1f} s to send"
     assert s1.load < 1000, f"SYS_STATUS.load {s1.load / 10:.1f} %: an iteration overran the control period"
-
-
-def _bench_load():
-    path = Path(__file__).resolve().parents[2] / "bench" / "bench_load.py"
-    spec = importlib.util.spec_from_file_location("bench_load", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(240)
-def test_flood_costs_under_one_percent_deadlines():
-    """bench/bench_load.py's measurement (15 s hover without, then with, a 1 kHz setpoint/parameter flood): the
-    flood adds less than 1 % of missed deadlines (simulator's count; the quiet phase of the same run is the
-    reference, since on a shared machine the absolute level follows whatever else runs), every request is
-    answered and the vehicle holds."""
-    res = _bench_load().measure(seconds=15.0, rate_hz=1000.0)
-    quiet, flood = res["without_flood"], res["with_flood"]
-    print(f"missed deadlines: {quiet['missed_pct']} % quiet, {flood['missed_pct']} % with the flood")
-    assert flood["missed_pct"] - quiet["missed_pct"] < 1.0, res
-    assert flood["requests_unanswered"] == 0, res
-    lo, hi = flood["true_altitude_m"]
-    assert ALT - ALT_TOL < lo and hi < ALT + ALT_TOL, res

@@ -264,7 +264,6 @@ def test_fly_realtime_reports_a_killed_bridge(tmp_path):
     assert rc == 0 and frames > 50
 
 
-@pytest.mark.slow
 def test_fly_realtime_reports_a_killed_controller(tmp_path):
     result = _fly_realtime_and_kill(tmp_path, "controller")
     outcome = json.loads((Path(result["run_dir"]) / "outcome.json").read_text())
@@ -272,7 +271,6 @@ def test_fly_realtime_reports_a_killed_controller(tmp_path):
     assert outcome["logs"]["onboard.bin"]["rows"] >= 400
 
 
-@pytest.mark.slow
 def test_fly_two_vehicles_reports_which_vehicle_lost_its_simulator(tmp_path):
     result = _fly_realtime_and_kill(tmp_path, "simulator", vehicles=2, target="mambo2")
     by = {v["vehicle"]: v for v in result["vehicles"]}
@@ -283,7 +281,6 @@ def test_fly_two_vehicles_reports_which_vehicle_lost_its_simulator(tmp_path):
         assert outcome["logs"]["sim.bin"]["rows"] >= (400 if name == "mambo2" else 1)
 
 
-@pytest.mark.slow
 def test_ctrl_c_of_a_realtime_fly_leaves_a_complete_run_directory(tmp_path):
     """Ctrl-C (SIGINT) of a real-time flight through the bus: status 130, every file of the run directory,
     outcome.json saying "interrupted", and a tlog mavlogdump.py reads."""
@@ -347,7 +344,6 @@ def test_sim_reports_a_killed_bridge_and_stops_the_rest(tmp_path):
     assert outcome["status"] == 1 and "bridge of mambo1 killed by SIGKILL" in outcome["error"]
 
 
-@pytest.mark.slow
 def test_sim_respawn_starts_a_killed_bridge_again(tmp_path):
     """`asmc-gcs sim --respawn` supervises: a bridge killed by SIGKILL is started again and the vehicle comes
     back on the bus; Ctrl-C then ends the session with status 0."""
