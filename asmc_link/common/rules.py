@@ -226,6 +226,79 @@ _TILT = "expected an angle in (-pi/2, pi/2)"
 _PORT_I = "expected a port 1..65535 (links.instance added)"
 _AUTH = "z: (u_max_z - m g) / m = 9 m/s^2; phi, theta 2.6 rad/s^2; psi 0.15 rad/s^2"
 
+# ---- ASMC gains' lower bounds (issue 13) ---------------------------------------------------------------------
+# Measured with bench/gain_floors.py: the takeoff the parameter test flies (hover-short, arm, MAV_CMD_NAV_TAKEOFF to
+# 0.5 m, ground truth within 5 cm in 8 s, within 8 cm at the end, tilt < 0.2 rad), in process, seeds 1 and 2.
+# One gain alone flies down to 1e-6 of its default (all but z's beta: 0.48 flies, 0.15 settles at 0.39 m), but
+# every ASMC gain at 1e-30 at once stays on the ground, every gain at 3 % of its default at once climbs in 7 s, at
+# 1 % it settles at 0.32 m. So the floors are chosen together, at the tuner's search box floors
+# (gcs/campaign/tune.py SPACES), and `bench/gain_floors.py --corner` flies every gain at its floor at once: the
+# takeoff reaches 0.5 m +- 5 cm (seeds 1, 2: 0.47 m at the end, reached in 2.4 s before the z pair below).
+# Channel tags: z, phi and theta (tied, as the tuning ties them), psi.
+_MEASURED = "bench/gain_floors.py --corner: every ASMC gain at its floor at once still takes off to 0.5 m"
+_ASMC_FLOORS: dict[str, dict[str, float]] = {
+    "z": dict(lam=0.5, beta=6.0, pi0=0.1),
+    "phi": dict(lam=0.3, beta=1.0, pi0=0.1),
+    "theta": dict(lam=0.3, beta=1.0, pi0=0.1),
+    "psi": dict(lam=0.1, beta=0.3, pi0=0.02),
+}
+_Z_ALPHA_MIN = 6.0  # with beta_z >= 6: alpha beta >= 36 (below)
+_KAPPA_MIN = 0.03
+_PI_MIN_MIN = 0.001
+_BL_MIN = 0.01
+
+
+def _asmc_gain_rules() -> Iterator[Rule]:
+    """The ASMC's gain rules per channel: the paper's conditions and the stability bounds above, the measured
+    floors below (_ASMC_FLOORS)."""
+    for ch, f in _ASMC_FLOORS.items():
+        k = f"controller.asmc.channels.{ch}."
+        if ch == "z":
+            yield Rule(k + "alpha", "number",
+                       "eq. 17 needs alpha > 1/2; on z the tanh saturation leaves Delta u != 0 at hover and delta1 "
+                       "settles at -b Delta u / (alpha beta) (b Delta u = 1.0 m/s^2 at hover, measured): alpha, beta "
+                       ">= 6 keep that altitude offset under 3 cm (alpha beta = 9: 11 cm, 30: 3.4 cm, measured); "
+                       "above 1/dt = 200 1/s the Euler step of eq. 18 overshoots", "auxiliary system pole, eq. (18)",
+                       "1/s", _Z_ALPHA_MIN, 200.0)
+        else:
+            yield Rule(k + "alpha", "number",
+                       "eq. 17 needs alpha > 1/2; above 1/dt = 200 1/s the Euler step of eq. 18 overshoots",
+                       "auxiliary system pole, eq. (18)", "1/s", 0.5, 200.0, True)
+        why_beta = ("eq. 17 needs beta > 0; z: alpha beta >= 36 bounds delta1's hover offset (see alpha)" if ch == "z"
+                    else f"eq. 17 needs beta > 0; {_MEASURED}")
+        yield Rule(k + "beta", "number", f"{why_beta}; above 1/dt = 200 1/s the Euler step of eq. 19 overshoots",
+                   "auxiliary system pole, eq. (19)", "1/s", f["beta"], 200.0)
+        yield Rule(k + "pi_bar", "number",
+                   "eq. 34 needs pi_bar > 0; near 0 Pi stays at pi0, a fixed gain (the compare's fixed-gain "
+                   "ablation), which the floors of pi0 make flyable (--corner: with every other gain at its floor "
+                   "and pi_bar 1e-30 the takeoff is within 5 cm after 6.2 s); at 1000 a unit |s| adds 5 units of Pi "
+                   "per 5 ms tick, already a channel's full authority",
+                   "adaptation rate of Pi, eq. (34)", "1/s^2", 0.0, 1000.0, True)
+        yield Rule(k + "kappa", "number",
+                   f"eq. 33 needs kappa > 0: Pi settles near |s| / kappa, and below 0.03 s (6 control periods) it "
+                   f"follows the noise of s ({_MEASURED}); above 10 s it is pinned at pi_min",
+                   "adaptation threshold, eq. (33)", "s", _KAPPA_MIN, 10.0)
+        yield Rule(k + "pi_min", "number",
+                   f"eq. 34 needs a small pi_min > 0, the floor Pi restarts from ({_MEASURED}); above 1 it exceeds "
+                   "the yaw authority (0.15 rad/s^2) 7x and the channel stays saturated",
+                   "floor of the adaptive gain Pi, eq. (34)", "{acc}", _PI_MIN_MIN, 1.0)
+        yield Rule(k + "pi0", "number",
+                   f"Pi(0) > 0 and >= pi_min (eq. 34); the switching gain the takeoff starts with ({_MEASURED}); "
+                   f"beyond 20 (twice the largest authority, {_AUTH}) it only saturates",
+                   "initial adaptive gain Pi(0)", "{acc}", f["pi0"], 20.0, check=_PI0[0], expect=_PI0[1])
+        yield Rule(k + "lam", "number",
+                   f"the surface's pole: on s = 0 the error decays as exp(-lam t), and below the floor it takes "
+                   f"{1 / f['lam']:g} s or more ({_MEASURED}); faster than 50 1/s outruns the motors "
+                   "(1/motor_tau = 67 1/s) and lam dt nears 1", "sliding surface slope, s = e' + lam e (eq. 28)",
+                   "1/s", f["lam"], 50.0)
+        yield Rule(k + "boundary_layer", "number",
+                   "tanh(s / boundary_layer) divides by it; below 0.01 it is sign(s), which chatters at 200 Hz "
+                   f"(PAPER_NOTES 4; {_MEASURED}); wider than 10 no switching action is left",
+                   "width of the tanh switching", "{rate}", _BL_MIN, 10.0)
+
+
+_ASMC_GAIN_RULES = tuple(_asmc_gain_rules())
+
 RULES: tuple[Rule, ...] = (
     # ---- autopilot limits and failsafe: the MAVLink parameters GF_*, LIM_*, TKO_*, LND_*, FS_* --------------------
     Rule(_LIM + "min_altitude_m", "number", "the ground is at 0; the floor stays below GF_ALT_MAX (<= 50 m)",
@@ -235,10 +308,14 @@ RULES: tuple[Rule, ...] = (
          "(3.4e38 would switch the fence off)", "geofence ceiling for setpoints (breach: GF_ALT_MARGIN above)",
          "m", 0.0, 50.0, True, check=_ALT_ABOVE[0], expect=_ALT_ABOVE[1]),
     Rule(_LIM + "max_tilt_rad", "number",
-         "full thrust holds the altitude only up to acos(m g / u_max_z) = acos(0.618 N / 1.2 N) = 1.03 rad",
-         "largest commanded |roll| and |pitch|", "rad", 0.0, 1.0, True),
-    Rule(_LIM + "takeoff_altitude_m", "number", "a takeoff must end inside the geofence",
-         "takeoff altitude when MAV_CMD_NAV_TAKEOFF gives none", "m", 0.0, 50.0,
+         "full thrust holds the altitude only up to acos(m g / u_max_z) = acos(0.618 N / 1.2 N) = 1.03 rad; not "
+         "below controller.position.max_tilt_rad (0.35), the tilt the position loop commands (1e-30 refused every "
+         "tilted attitude setpoint while the position loop tilts on)", "largest commanded |roll| and |pitch|", "rad",
+         0.0, 1.0, True),
+    Rule(_LIM + "takeoff_altitude_m", "number",
+         "a takeoff must end inside the geofence and in the air: below 0.15 m the sonar and the flow are under "
+         "their range (autopilot QUIET_ALT_M) and 1e-30 m is a takeoff that never leaves the ground",
+         "takeoff altitude when MAV_CMD_NAV_TAKEOFF gives none", "m", 0.15, 50.0,
          check=lambda v, c: c.sib("min_altitude_m") <= v <= c.sib("max_altitude_m"),
          expect="expected an altitude inside [min_altitude_m, max_altitude_m]"),
     Rule(_LIM + "rtl_altitude_m", "number",
@@ -290,22 +367,7 @@ RULES: tuple[Rule, ...] = (
          "battery current filter time constant", "s", 0.0, 60.0),
 
     # ---- ASMC gains, eq. (17)-(34) (parameters ASMC_<CH>_<GAIN>) --------------------------------------------------
-    Rule(_ASMC + "alpha", "number",
-         "eq. 17 needs alpha > 1/2; above 1/dt = 200 1/s the Euler step of eq. 18 overshoots", "auxiliary system "
-         "pole, eq. (18)", "1/s", 0.5, 200.0, True),
-    Rule(_ASMC + "beta", "number", "eq. 17; above 1/dt = 200 1/s the Euler step of eq. 19 overshoots",
-         "auxiliary system pole, eq. (19)", "1/s", 0.0, 200.0, True),
-    Rule(_ASMC + "pi_bar", "number",
-         "eq. 34; at 1000 a unit |s| adds 5 units of Pi per 5 ms tick, already a channel's full authority",
-         "adaptation rate of Pi, eq. (34)", "1/s^2", 0.0, 1000.0, True),
-    Rule(_ASMC + "kappa", "number", "eq. 33: Pi settles near |s| / kappa; above 10 s it is pinned at pi_min",
-         "adaptation threshold, eq. (33)", "s", 0.0, 10.0, True),
-    Rule(_ASMC + "pi_min", "number",
-         "eq. 34; a permanent switching gain: above 1 it exceeds the yaw authority (0.15 rad/s^2) 7x and the "
-         "channel stays saturated", "floor of the adaptive gain Pi, eq. (34)", "{acc}", 0.0, 1.0, True),
-    Rule(_ASMC + "pi0", "number",
-         f"Pi(0) >= pi_min (eq. 34); beyond 20 (twice the largest authority, {_AUTH}) it only saturates",
-         "initial adaptive gain Pi(0)", "{acc}", 0.0, 20.0, True, check=_PI0[0], expect=_PI0[1]),
+    *_ASMC_GAIN_RULES,
     # ---- ASMC and SMC: the sliding surface ------------------------------------------------------------------------
     Rule("controller.*.channels.*.lam", "number",
          "the surface's pole: faster than 50 1/s outruns the motors (1/motor_tau = 67 1/s) and lam dt nears 1",

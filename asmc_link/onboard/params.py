@@ -83,6 +83,8 @@ _KEY_OF_ATTR = {attr: key for _, attr, key in SETTINGS_PARAMS}
 _KEY_OF_ATTR["require_gcs_heartbeat"] = "controller.failsafe.require_gcs_heartbeat"
 _KEY_OF_ATTR["battery_voltage_filter_s"] = "controller.battery.voltage_filter_s"
 _KEY_OF_ATTR["battery_current_filter_s"] = "controller.battery.current_filter_s"
+# not a parameter, but LIM_TILT_MAX may not go below it (its rule: <= controller.limits.max_tilt_rad)
+_KEY_OF_ATTR["position_max_tilt_rad"] = "controller.position.max_tilt_rad"
 
 
 def f32(v: float) -> float:
@@ -142,6 +144,7 @@ class AutopilotSettings:
     battery_voltage_filter_s: float = 1.0
     battery_current_filter_s: float = 1.0
     rtl_altitude_m: float = 1.0
+    position_max_tilt_rad: float = 0.35  # controller.position.max_tilt_rad: the tilt the position loop commands
 
     @classmethod
     def from_config(cls, cfg: dict) -> AutopilotSettings:
@@ -153,7 +156,7 @@ class AutopilotSettings:
                 lim.climb_rate_m_s, lim.descent_rate_m_s, fs.gcs_timeout_s, fs.action, fs.require_gcs_heartbeat,
                 fs.sensor_timeout_s, fs.sensor_action, fs.fence_margin_m, fs.fence_action,
                 bat.capacity_mah, bat.r_internal_ohm, bat.low_threshold, bat.critical_threshold, bat.action,
-                bat.voltage_filter_s, bat.current_filter_s, lim.rtl_altitude_m)
+                bat.voltage_filter_s, bat.current_filter_s, lim.rtl_altitude_m, c.position.max_tilt_rad)
         err = s.problem()
         if err is not None:
             path, what, value = err
@@ -161,7 +164,8 @@ class AutopilotSettings:
         return s
 
     def as_config(self) -> dict[str, Any]:
-        """The settings in the configuration's shape ({"controller": {"limits": ..., "failsafe": ...}})."""
+        """The settings in the configuration's shape ({"controller": {"limits": ..., "failsafe": ...}}; with the
+        position loop's tilt, which LIM_TILT_MAX must not go below)."""
         return _nested({key: getattr(self, attr) for attr, key in _KEY_OF_ATTR.items()})
 
     def problem(self) -> tuple[str, str, object] | None:

@@ -274,7 +274,7 @@ def test_fly_mambo1_through_the_cli_while_mambo2_stays_put(pair):
     assert "ASMC_PSI_LAM" in v.cli("param", "list").stdout
     # with units, ranges and descriptions from the rule table, and enums decoded
     listed = {p["name"]: p for p in last_json(v.cli("param", "list", "--json"))["params"]}
-    assert listed["ASMC_PSI_LAM"]["meta"]["units"] == "1/s" and listed["ASMC_PSI_LAM"]["meta"]["range"] == "(0, 50]"
+    assert listed["ASMC_PSI_LAM"]["meta"]["units"] == "1/s" and listed["ASMC_PSI_LAM"]["meta"]["range"] == "[0.1, 50]"
     assert listed["FS_GCS_ACTION"]["meta"]["values"] == ["none", "land"]
     table = v.cli("param", "list", "--filter", "FS_GCS_ACTION").stdout
     assert "(land)" in table or "(none)" in table, table

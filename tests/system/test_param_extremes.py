@@ -3,9 +3,9 @@ simulator processes, a pymavlink ground station), then arm and take off (issue 1
 
 Each value outside its range (the rule table's min/max, as the vehicle's parameter metadata has them) must be
 refused with a reason: PARAM_VALUE with the old value and a STATUSTEXT "<NAME> unchanged: ...". A value inside
-its range may be taken or refused by a cross-key check, but always with one of the two answers. Afterwards (the
-in-range extremes put back: see the test) the vehicle arms, takes off and holds its takeoff altitude, checked on
-ground truth (the simulator's log). Real time: the fixture's vehicle; every wait is on a message."""
+its range may be taken or refused by a cross-key check, but always with one of the two answers. Afterwards, with
+whatever each parameter last took (nothing put back), the vehicle arms, takes off and holds its takeoff altitude,
+checked on ground truth (the simulator's log). Real time: the fixture's vehicle; every wait is on a message."""
 
 from __future__ import annotations
 
@@ -61,7 +61,6 @@ def test_extreme_values_are_refused_with_a_reason_and_the_vehicle_still_takes_of
     v, gcs = vehicle_gcs()
     meta = meta_by_name(v.cfg)
     values = param_list(gcs)
-    original = dict(values)
     assert len(values) > 40 and set(values) <= set(meta), sorted(set(values) - set(meta))
     refused_outside, accepted, refused_inside = 0, 0, 0
     taken: dict[str, float] = {}  # the extremes that were inside their range and stay set
@@ -90,28 +89,21 @@ def test_extreme_values_are_refused_with_a_reason_and_the_vehicle_still_takes_of
     # a parameter list after the attack is what the echoes said
     assert all(same(a, values[n]) for n, a in param_list(gcs).items())
 
-    # The extremes inside their range were taken (1e-30 for every gain with an open lower bound at 0, TKO_ALT,
-    # LIM_TILT_MAX...): an operator's choice, and with all of them the vehicle cannot climb (README: left open).
-    # Put those back, so the flight checks what the refused values must not have changed.
-    # (cross-key checks, e.g. the geofence floor below the takeoff altitude, may need another pass)
-    left = list(taken)
-    for _ in range(3):
-        for name in list(left):
-            mark = gcs.mark()
-            gcs.send(gcs.conn.mav.param_set_encode(SYSID, 1, name.encode(), original[name], M.MAV_PARAM_TYPE_REAL32))
-            echo = gcs.wait("PARAM_VALUE", lambda m, n=name: m.param_id == n, timeout=5, since=mark)
-            assert echo is not None, f"{name}: no PARAM_VALUE"
-            if same(echo.param_value, original[name]):
-                left.remove(name)
-    texts = [m.text for m in gcs.collect("STATUSTEXT", 0)][-5:]
-    assert not left, f"not restored: {left}; {texts}"
+    # Nothing is put back: the last value each parameter took is what flies. The extremes inside their range
+    # (1e-30 for the geofence floor, the fence margin, the return altitude, the battery's resistance and critical
+    # threshold, and every pi_bar: a fixed adaptive gain Pi = pi0) leave a takeoff to 0.5 m flyable; every other
+    # gain's 1e-30 is below its floor (rules.py, measured by bench/gain_floors.py) and refused.
+    gains = sorted(n for n in taken if n.startswith("ASMC_"))
+    assert gains == sorted(f"ASMC_{ch}_PIBAR" for ch in ("Z", "PHI", "THE", "PSI")), f"gains taken: {gains}"
+    assert same(values["TKO_ALT"], f32(TAKEOFF_M)), values["TKO_ALT"]  # 1e-30 refused: below its 0.15 m floor
     i = gcs.mark()
     assert ack_ok(gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)), "arm refused after the attack"
-    assert ack_ok(gcs.command(M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), TAKEOFF_M)), "takeoff refused"
+    # param7 NaN: the vehicle's own TKO_ALT, what the attack left it
+    assert ack_ok(gcs.command(M.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7))), "takeoff refused"
     reached = gcs.wait("ALTITUDE", lambda m: abs(m.altitude_relative - TAKEOFF_M) < 0.05, timeout=20, since=i)
     alts = [round(m.altitude_relative, 2) for m in gcs.collect("ALTITUDE", i)][::25]
     assert reached is not None, f"the estimate never reached the takeoff altitude: {alts}"
-    held = gcs.wait("ALTITUDE", lambda m: m._t_wall > reached._t_wall + 2.0, timeout=10)  # 2 s of hover
+    held = gcs.wait("ALTITUDE", lambda m: m.time_usec > reached.time_usec + 2_000_000, timeout=10)  # 2 s, vehicle time
     assert held is not None and abs(held.altitude_relative - TAKEOFF_M) < 0.08
     v.stop()
     truth = read_binlog(v.truth)
@@ -119,6 +111,6 @@ def test_extreme_values_are_refused_with_a_reason_and_the_vehicle_still_takes_of
     top = float(np.max(alt))
     assert TAKEOFF_M - 0.08 < float(alt[-1]) < TAKEOFF_M + 0.08 and top < TAKEOFF_M + 0.25, \
         f"ground truth: last {alt[-1]:.3f} m, highest {top:.3f} m for a takeoff to {TAKEOFF_M} m"
-    print(f"refused outside range {refused_outside}, accepted {accepted}, refused inside (cross-key) "
-          f"{refused_inside} of {len(values) * len(EXTREMES)} sets")
+    print(f"refused outside range {refused_outside}, accepted {accepted} ({sorted(taken)}), refused inside "
+          f"(cross-key) {refused_inside} of {len(values) * len(EXTREMES)} sets")
 

@@ -116,6 +116,18 @@ KNOWN_BAD = [("ASMC_Z_PI0", 1e9), ("ASMC_PSI_ALPHA", 1e6), ("LND_DESC_RATE", 1e-
 KNOWN_BAD += [(f"ASMC_{ch}_{g}", v) for ch in ("Z", "PHI", "THE", "PSI") for g, v in
               (("LAM", 1e9), ("PIBAR", 1e9), ("BETA", 3.4e38))]
 KNOWN_BAD += [(f"ASMC_{ch}_PIMIN", 5.0) for ch in ("PHI", "THE", "PSI")]
+# the floors (issue 13): at 1e-30 each of these was taken, and all of them together kept the vehicle grounded
+KNOWN_BAD += [(f"ASMC_{ch}_{g}", 1e-30) for ch in ("Z", "PHI", "THE", "PSI")
+              for g in ("LAM", "BETA", "KAPPA", "PIMIN", "PI0", "BL")]
+KNOWN_BAD += [("TKO_ALT", 1e-30), ("MIS_TAKEOFF_ALT", 0.1), ("LIM_TILT_MAX", 1e-30), ("ASMC_Z_ALPHA", 1.0)]
+
+
+def test_the_tilt_limit_stays_above_the_position_loops_tilt():
+    t = table()
+    i = t.index_of("LIM_TILT_MAX")
+    why = t.set_at(i, 0.3)  # the position loop commands up to controller.position.max_tilt_rad = 0.35
+    assert why is not None and "controller.position.max_tilt_rad = 0.35" in why, why
+    assert t.value_at(i) == f32(0.8) and t.set_at(i, 0.4) is None and t.value_at(i) == f32(0.4)
 
 
 @pytest.mark.parametrize("name, value", KNOWN_BAD)

@@ -46,7 +46,10 @@ def test_bounds_are_ordered_and_choices_given():
 
 def test_first_match_wins_specific_before_pattern():
     assert rules.rule_for("controller.asmc.channels.phi.alpha").min == 0.5
-    assert rules.rule_for("controller.smc.channels.z.lam") is rules.rule_for("controller.asmc.channels.z.lam")
+    assert rules.rule_for("controller.smc.channels.z.lam") is rules.rule_for("controller.smc.channels.psi.lam")
+    # the ASMC's gains have per-channel floors (issue 13) ahead of the pattern every other controller shares
+    assert rules.rule_for("controller.asmc.channels.z.lam").key == "controller.asmc.channels.z.lam"
+    assert rules.rule_for("controller.smc.channels.z.lam").key == "controller.*.channels.*.lam"
     assert rules.rule_for("controller.pid.channels.z.nope") is None
     assert rules.rule_for(("zenoh", "state_rates_hz", "attitude")).units == "Hz"
 
@@ -58,8 +61,9 @@ def test_units_follow_the_channel():
 
 
 def test_bounds_text():
-    r = rules.rule_for("controller.asmc.channels.z.alpha")
+    r = rules.rule_for("controller.asmc.channels.phi.alpha")
     assert rules.bounds_text(r) == "in (0.5, 200]"
+    assert rules.bounds_text(rules.rule_for("controller.asmc.channels.z.alpha")) == "in [6, 200]"
     assert rules.bounds_text(rules.rule_for("run.speed")) == "> 0"
     assert rules.bounds_text(rules.rule_for("zenoh.command_retries")) == ">= 0"
 
@@ -89,12 +93,15 @@ def test_typed_views_are_frozen_and_complete():
 # ---- the loader enforces the table ------------------------------------------------------------------------
 
 BAD = [
-    ("controller.asmc.channels.z.lam=1e9", "in (0, 50] 1/s"),
+    ("controller.asmc.channels.z.lam=1e9", "in [0.5, 50] 1/s"),
     ("controller.asmc.channels.phi.pi_bar=1e9", "in (0, 1000] 1/s^2"),
-    ("controller.asmc.channels.theta.beta=3.4e38", "in (0, 200] 1/s"),
-    ("controller.asmc.channels.phi.pi_min=5", "in (0, 1] rad/s^2"),
+    ("controller.asmc.channels.theta.beta=3.4e38", "in [1, 200] 1/s"),
+    ("controller.asmc.channels.phi.pi_min=5", "in [0.001, 1] rad/s^2"),
+    ("controller.asmc.channels.z.lam=1e-30", "in [0.5, 50] 1/s"),  # the floors (issue 13)
+    ("controller.asmc.channels.psi.pi0=0.01", "in [0.02, 20] rad/s^2"),
+    ("controller.asmc.channels.z.beta=5", "in [6, 200] 1/s"),
     ("controller.asmc.channels.psi.alpha=1e6", "in (0.5, 200] 1/s"),
-    ("controller.asmc.channels.z.pi0=1e9", "in (0, 20] m/s^2"),
+    ("controller.asmc.channels.z.pi0=1e9", "in [0.1, 20] m/s^2"),
     ("controller.limits.descent_rate_m_s=1e-30", "in [0.05, 1] m/s"),
     ("controller.limits.climb_rate_m_s=1e-30", "in [0.05, 3] m/s"),
     ("controller.failsafe.sensor_timeout_s=0.015", "in [0.1, 10] s"),
@@ -131,7 +138,7 @@ def test_a_file_layer_is_named(tmp_path):
     with pytest.raises(ConfigError) as ei:
         load_config(config_file=str(f))
     assert str(ei.value).startswith(f"config error: {f}: controller.asmc.channels.z.lam = 1000000000.0: "
-                                    "expected a number in (0, 50] 1/s (")
+                                    "expected a number in [0.5, 50] 1/s (")
 
 
 def test_cli_exits_2_on_a_bad_set(capsys):
@@ -145,8 +152,8 @@ def test_cli_exits_2_on_a_bad_set(capsys):
 
 
 def test_cross_key_rules_still_apply():
-    with pytest.raises(ConfigError, match="pi_min = 0.01"):
-        load_config(overrides=["controller.asmc.channels.z.pi0=0.001"])
+    with pytest.raises(ConfigError, match="pi_min = 0.5"):
+        load_config(overrides=["controller.asmc.channels.z.pi_min=0.5", "controller.asmc.channels.z.pi0=0.2"])
     with pytest.raises(ConfigError, match="inside"):
         load_config(overrides=["controller.limits.takeoff_altitude_m=4.0"])
     with pytest.raises(ConfigError, match="divides"):
