@@ -10,7 +10,7 @@ import sys
 from asmc_link.common.signals import install_stop_handlers
 from gcs.cli import analysis as commands_analysis
 from gcs.cli import campaign as commands_campaign
-from gcs.cli import certs, commands, export, live
+from gcs.cli import certs, commands, export, foxglove
 from gcs.cli import vehicle as commands_vehicle
 from gcs.cli.common import CommandError
 
@@ -37,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     certs.add_certs(sub)
     commands_campaign.add_commands(sub)
     export.add_export(sub)
-    live.add_foxglove(sub)
+    foxglove.add_foxglove(sub)
     return ap
 
 

@@ -14,6 +14,7 @@ from gcs.cli.common import (
     check_endpoint,
     check_output_dir,
     check_positive,
+    check_speed,
     check_vehicles,
 )
 
@@ -65,7 +66,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     check_vehicles(args.vehicles)
     check_endpoint("--zenoh", args.zenoh)
     check_positive("--duration", args.duration, "simulated seconds")
-    check_positive("--speed", args.speed, "a real-time speed factor")
+    check_speed(args.speed)
     if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
         raise CommandError(f"--seed {args.seed}: expected an integer in 0..2**63-1", status=2)
     if args.vehicles > 1:

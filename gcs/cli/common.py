@@ -10,6 +10,7 @@ import re
 import struct
 from pathlib import Path
 
+from asmc_link.common import rules
 from asmc_link.common.config import ConfigError, load_config
 
 
@@ -34,6 +35,17 @@ def check_positive(flag: str, value: float | None, what: str, allow_inf: bool = 
         return
     if not (value > 0) or (math.isinf(value) and not allow_inf):
         raise CommandError(f"{flag} {value}: expected {what} > 0" + (" (or inf)" if allow_inf else ""), status=2)
+
+
+def check_speed(value: float | None) -> None:
+    """``--speed X``: inside run.speed's rule (asmc_link/common/rules.py: (0, 1000] and why), else exit 2."""
+    if value is None:
+        return
+    rule = rules.rule_for("run.speed")
+    assert rule is not None
+    if not rules.in_bounds(rule, value) or math.isinf(value):
+        raise CommandError(f"--speed {value:g}: expected a real-time speed factor {rules.bounds_text(rule)} "
+                           f"({rule.reason})", status=2)
 
 
 MAX_VEHICLES = 255  # MAVLink system ids 1..255: vehicle i is sysid i+1

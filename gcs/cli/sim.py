@@ -9,6 +9,7 @@ from gcs.cli.common import (
     _config,
     check_endpoint,
     check_output_dir,
+    check_speed,
     check_vehicles,
     parse_seeds,
     positive,
@@ -50,6 +51,7 @@ def add_sim(sub) -> None:
 def cmd_sim(args) -> int:
     check_vehicles(args.vehicles)
     check_endpoint("--zenoh", args.zenoh)
+    check_speed(args.speed)
     extra = [f"run.speed={args.speed}"] if args.speed is not None else []
     cfg = _config(args, extra)
     if not math.isfinite(cfg["run"]["speed"]) or cfg["run"]["speed"] <= 0:

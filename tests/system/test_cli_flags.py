@@ -48,6 +48,10 @@ CASES = [
     (["tune", "--controller", "asmc", "--sampler-seed", "-1"], "--sampler-seed", "expected an integer >= 0"),
     (["tune", "--controller", "asmc", "--seeds", "99999999999999999999999"], "--seeds", "0..2**63-1"),
     (["tune", "--controller", "asmc", "--dir", "FILE", "--duration", "0.5"], "--dir FILE", "it is a file"),
+    # --speed has an upper bound with its reason (run.speed's rule): beyond 1000x a step is shorter than the code
+    (["fly", *QUICK, "--realtime", "--speed", "5000"], "--speed 5000", "a real-time speed factor in (0, 1000]"),
+    (["sim", "--speed", "1e9"], "--speed 1e+09", "expected a real-time speed factor in (0, 1000]"),
+    (["fly", *QUICK, "--set", "run.speed=2000"], "run.speed", "expected a number in (0, 1000]"),
 ]
 
 
