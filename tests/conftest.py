@@ -148,6 +148,22 @@ class Gcs:
                     return None
                 self.cv.wait(left)
 
+    def rates(self, types: tuple[str, ...], seconds: float = 2.0, clock: str = "ALTITUDE",
+              timeout: float = 30.0) -> tuple[dict[str, float], int, int]:
+        """Messages per second of VEHICLE time of each type, over `seconds` of it: the window runs from one `clock`
+        message (a stream with time_usec, 10 Hz by default) to the first one `seconds` later by its time_usec, and
+        counts what arrived in between, so a loaded machine that runs the vehicle slow cannot change the numbers.
+        Starts after a HEARTBEAT (a changed interval has settled). (rates, first index, end index)."""
+        self.wait("HEARTBEAT")
+        first = self.wait(clock, timeout=timeout)
+        assert first is not None, f"no {clock}: no vehicle clock to measure rates on"
+        i = self.after
+        last = self.wait(clock, lambda m: m.time_usec >= first.time_usec + seconds * 1e6, timeout=timeout, since=i)
+        assert last is not None, f"the vehicle's clock ({clock}.time_usec) did not advance {seconds} s"
+        j = self.after
+        span_s = (last.time_usec - first.time_usec) / 1e6
+        return {t: len(self.collect(t, i, j)) / span_s for t in types}, i, j
+
     def collect(self, type_: str, since: int, until: int | None = None) -> list:
         with self.cv:
             return [m for m in self.msgs[since:until] if m.get_type() == type_ and m.get_srcSystem() == SYSID]

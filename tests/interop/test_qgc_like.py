@@ -113,17 +113,10 @@ def qgc_request_message(gcs: Gcs, msg_id: int, type_: str, param2: float = 0.0):
 
 
 def _rates(gcs: Gcs, types: tuple[str, ...], seconds: float = 2.0) -> tuple[dict[str, float], int, int]:
-    """Messages per second of each type over a window of about `seconds` that starts just after a HEARTBEAT (a 1 Hz
-    message may count 1 in 2 s: >= 0.4 per s; the HEARTBEAT's gaps are checked on their own)."""
-    gcs.wait("HEARTBEAT")
-    i = gcs.mark()
-    t0 = time.monotonic()
-    end = t0 + seconds
-    while time.monotonic() < end:
-        gcs.wait("HEARTBEAT", timeout=end - time.monotonic())
-    j = gcs.mark()
-    dt = time.monotonic() - t0
-    return {t: len(gcs.collect(t, i, j)) / dt for t in types}, i, j
+    """Messages per second of vehicle time of each type over `seconds` of it, after a HEARTBEAT (a 1 Hz message may
+    count 1 in 2 s: >= 0.4 per s; the HEARTBEAT's gaps, what QGC's link-loss timer sees, are checked on their own,
+    in wall time)."""
+    return gcs.rates(types, seconds)
 
 
 def _check_consistent(gcs: Gcs, i: int, j: int, home_amsl: float) -> float:

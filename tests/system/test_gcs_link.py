@@ -354,14 +354,8 @@ def test_param_list_read_set_and_in_flight(vehicle_gcs):
 # ---- message rates -------------------------------------------------------------------------------------------
 
 def _rate(gcs: Gcs, type_: str, seconds: float = 2.0) -> float:
-    gcs.wait("HEARTBEAT")  # let a change settle
-    i = gcs.mark()
-    t0 = time.monotonic()
-    end = t0 + seconds
-    while time.monotonic() < end:
-        gcs.wait("HEARTBEAT", timeout=end - time.monotonic())
-    n = len(gcs.collect(type_, i))
-    return n / (time.monotonic() - t0)
+    """Per second of vehicle time (ALTITUDE.time_usec), not wall time: a loaded machine cannot flake it."""
+    return gcs.rates((type_,), seconds)[0][type_]
 
 
 def test_set_message_interval_changes_the_attitude_rate(vehicle_gcs):
