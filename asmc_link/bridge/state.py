@@ -259,8 +259,8 @@ class VehicleState:
             "battery_remaining_pct": m.battery_remaining if m.battery_remaining >= 0 else None,
             "vehicle_drop_rate_comm_pct": m.drop_rate_comm / 100.0,
             "vehicle_errors_comm": m.errors_comm,
-            # errors_count1..4 (an asmc controller: HIL frames dropped, HIL steps lost, GCS bad frames, GCS
-            # frames for other systems; see asmc_link/onboard/gcs_link.py)
+            # errors_count1..4 (an asmc controller: HIL frames dropped, HIL steps lost, GCS frames dropped or
+            # ignored, telemetry encode + onboard log failures; see asmc_link/onboard/mavlink/streams.py)
             "vehicle_errors_count": [m.errors_count1, m.errors_count2, m.errors_count3, m.errors_count4],
         }
 

@@ -106,6 +106,8 @@ def run(cfg: dict, log_path: str | None) -> int:
     flush_rows = max(1, int(run_cfg["log_flush_ms"] / 1000.0 * run_cfg["control_rate_hz"]))
     log = BinLogWriter(log_path, LOG_COLUMNS, flush_rows, who="asmc-controller") if log_path else None
     log_reported = log is None
+    if log is not None:  # SYS_STATUS: the LOGGING health bit and errors_count4 (mavlink/streams.py)
+        gcs.streams.log_status = lambda: (not log.failed, log.errors)
     signal.signal(signal.SIGTERM, _raise_stop)
     signal.signal(signal.SIGINT, _raise_stop)
     print(f"asmc-controller: {ports['name']} sysid {ports['sysid']} HIL udp:{host}:{hil.port} "

@@ -9,7 +9,7 @@ Every datagram sent here is either built by pymavlink (valid frames, also valid 
 pymavlink frame corrupted on purpose (truncated, bad CRC, length byte changed, unknown message id, random
 bytes). What must hold: no process dies, the vehicle keeps its altitude (ground truth, asmc/<v>/sim/truth),
 a stranger steers nothing, and every dropped datagram is counted where a ground station sees it: SYS_STATUS
-errors_count1 (HIL dropped), errors_count3 (GCS bad frames), errors_count4 (GCS frames for other systems), the
+errors_count1 (HIL dropped), errors_count3 (GCS bad frames and frames for other systems), the
 bridge's status topic (link.bad_frames, link.foreign_frames, link.spoofed_frames, vehicle_errors_count,
 bridge.query_errors). Datagrams the kernel drops (receive buffer full) are counted from /proc/net/udp: by the
 controller into errors_count1 / errors_count3, by the bridge as link.kernel_drops; the test reads the same file.
@@ -283,7 +283,7 @@ def test_malformed_datagrams_on_every_socket_are_dropped_and_counted(hover):
 
 def test_strangers_steer_nothing(hover):
     """Valid frames from strangers: a force-disarm and a setpoint for another system id on the GCS link (ignored,
-    errors_count4), HIL_SENSOR steps far in the future with absurd readings from another address on the HIL
+    errors_count3), HIL_SENSOR steps far in the future with absurd readings from another address on the HIL
     port (dropped before parsing: the simulator stays the peer, no motor answer goes to the stranger, the
     controller neither skips ahead nor flies on them), and on the bridge's port a stranger autopilot and a
     spoofer using the vehicle's own ids from another address (heartbeat in failsafe, a wild attitude: counted
@@ -324,7 +324,7 @@ def test_strangers_steer_nothing(hover):
         send_paced(hil_tx, hover.hil_addr, hil_frames, 1000.0)
         send_paced(other, hover.api_addr, api_frames, 1000.0)
         s1 = tap.wait(lambda t: t.sys_status.errors_count1 - s0.errors_count1 >= len(hil_frames)
-                      and t.sys_status.errors_count4 - s0.errors_count4 >= len(gcs_frames) and t.sys_status,
+                      and t.sys_status.errors_count3 - s0.errors_count3 >= len(gcs_frames) and t.sys_status,
                       10.0, "SYS_STATUS counting the strangers")
         st = v.wait_for("status", lambda s: s["link"]["foreign_frames"] - b0["link"]["foreign_frames"]
                         >= len(api_frames) and s["vehicle_errors_count"][0] - b0["vehicle_errors_count"][0]

@@ -46,6 +46,15 @@ def test_unencodable_values_are_clamped_or_dropped_and_counted_never_raised():
     assert s.encode_clamped > 0 and s.encode_dropped > 0  # GLOBAL_POSITION_INT: NaN heading into an int
     warnings = [t for sev, t in wire.texts if sev == M.MAV_SEVERITY_WARNING and t.startswith("Telemetry:")]
     assert warnings and len(warnings) == len(set(warnings))  # once per message id, not per frame
+    # SYS_STATUS errors_count4 carries them (and an onboard log's failures: streams.py, test_logging_faults.py)
+    wire.clear()
+    failures = s.encode_clamped + s.encode_dropped
+    s.log_status = lambda: (False, 1)
+    wire.sent.extend(s.build(M.MAVLINK_MSG_ID_SYS_STATUS, t_us))
+    ss = wire.messages("SYS_STATUS")[-1]
+    assert ss.errors_count4 == failures + 1 and failures > 0
+    assert ss.onboard_control_sensors_enabled & M.MAV_SYS_STATUS_LOGGING
+    assert not ss.onboard_control_sensors_health & M.MAV_SYS_STATUS_LOGGING
 
 
 def test_a_real_controller_driven_to_overflow_keeps_streaming():

@@ -14,10 +14,14 @@ request (or with an interval).
 SYS_STATUS errors: errors_comm = frames dropped on both links (bad, foreign, from a stranger, by the kernel);
 errors_count1 HIL frames dropped (bad, from another system id, datagrams from an address other than the
 simulator's, datagrams the kernel dropped with the receive buffer full), errors_count2 HIL steps lost or out of
-order, errors_count3 GCS frames dropped (bad, signing rejections included; kernel, buffer full), errors_count4
-GCS frames for other systems; drop_rate_comm = dropped / received over the last SYS_STATUS period, in 1/100 %;
-load = the longest control-loop iteration since the last SYS_STATUS over the control period, in 1/10 %. Ready to
-fly (QGC) = PREARM_CHECK enabled and healthy, and every enabled sensor healthy: the optical flow is not enabled
+order, errors_count3 GCS frames dropped or ignored (bad, signing rejections included; kernel, buffer full; frames
+for other systems), errors_count4 the onboard faults that never stop the vehicle: telemetry frames clamped or
+dropped (`encode_clamped` + `encode_dropped`, below) plus onboard-log write failures (the log's `log_errors`);
+MAV_SYS_STATUS_LOGGING is present and enabled while the controller keeps an onboard log, and healthy until a write
+of it fails (which of the two errors_count4 counts: the LOGGING health bit; both say themselves once by
+STATUSTEXT); each count saturates at 65535; drop_rate_comm = dropped / received over the last SYS_STATUS period,
+in 1/100 %; load = the longest control-loop iteration since the last SYS_STATUS over the control period, in 1/10 %.
+Ready to fly (QGC) = PREARM_CHECK enabled and healthy, and every enabled sensor healthy: the optical flow is not enabled
 below its range (autopilot.QUIET_ALT_M), where it has nothing to measure.
 
 Battery (the onboard monitor, asmc_link/onboard/battery.py): BATTERY_STATUS at 1 Hz (id 0, MAV_BATTERY_TYPE_LIPO,
@@ -409,6 +413,8 @@ class Streams:
         self.stalled = True  # no sensor steps lately (the idle path): IMU and AHRS not healthy
         self.heartbeat_wall_s = 0.0  # wall time of the last HEARTBEAT built
         self.window_max_load: Callable[[], int] = lambda: 0  # SYS_STATUS load (the controller's tick timing)
+        # the onboard log (the controller sets it): None without one, else (still writing, write failures)
+        self.log_status: Callable[[], tuple[bool, int] | None] = lambda: None
         self._drop_prev = (0, 0)
         self.encode_clamped = 0  # frames packed after clamping a field (module docstring)
         self.encode_dropped = 0  # messages dropped: their builder could not make them
@@ -445,6 +451,14 @@ class Streams:
         present, enabled, health = sensor_bits(st, t_us, self.sensors, self.stalled, self._prearm_ok)
         present, enabled, health = battery_bits(st, present, enabled, health)
         v_mv, i_ca, pct = battery_sys_fields(st)
+        log = self.log_status()
+        log_errors = 0
+        if log is not None:
+            present |= M.MAV_SYS_STATUS_LOGGING
+            enabled |= M.MAV_SYS_STATUS_LOGGING
+            if log[0]:
+                health |= M.MAV_SYS_STATUS_LOGGING
+            log_errors = log[1]
         c = self._counts()
         bad = c.hil_drop + c.gcs_bad + c.gcs_foreign
         got = c.hil_got + c.gcs_got + c.hil_lost
@@ -454,7 +468,8 @@ class Streams:
         m = 0xFFFF
         return self.port.mav.sys_status_encode(
             present, enabled, health, self.window_max_load(), v_mv, i_ca, pct, drop, min(bad, m), min(c.hil_drop, m),
-            min(c.hil_lost, m), min(c.gcs_bad, m), min(c.gcs_foreign, m))
+            min(c.hil_lost, m), min(c.gcs_bad + c.gcs_foreign, m),
+            min(self.encode_clamped + self.encode_dropped + log_errors, m))
 
     def has(self, mid: int) -> bool:
         return mid in self._builders
