@@ -71,9 +71,10 @@ TUNE_KEYS = {"scenario", "seeds", "duration_s", "reference", "effort_weight", "m
 # The gain search spaces (those of the earlier random search, which found the default gains):
 # {"vary": {channel: {gain: [lo, hi]}}, "tie": {"theta": "phi"}}
 SPACES: dict[str, dict] = {
-    "asmc": {  # pi_min fixed at 0.01; alpha > 1/2 (Theorem 1) and kappa > 0.01 (kappa Pi above Pi dt)
+    "asmc": {  # pi_min fixed at 0.01; alpha > 1/2 (Theorem 1), kappa > 0.01 (kappa Pi above Pi dt); inside rules.py's
+        # floors (z: alpha, beta >= 6, delta1's hover offset; bench/gain_floors.py)
         "vary": {
-            "z": {"lam": [0.5, 20.0], "alpha": [1.0, 150.0], "beta": [1.0, 150.0], "pi_bar": [3.0, 300.0],
+            "z": {"lam": [0.5, 20.0], "alpha": [6.0, 150.0], "beta": [6.0, 150.0], "pi_bar": [3.0, 300.0],
                   "kappa": [0.03, 1.0], "pi0": [0.1, 10.0], "boundary_layer": [0.01, 0.3]},
             "phi": {"lam": [0.3, 10.0], "alpha": [1.0, 150.0], "beta": [1.0, 150.0], "pi_bar": [3.0, 300.0],
                     "kappa": [0.03, 1.0], "pi0": [0.1, 10.0], "boundary_layer": [0.01, 0.3]},

@@ -53,3 +53,14 @@ def test_the_defaults_and_the_shipped_gain_sets_are_inside_the_floors():
             for g, v in chans.get(ch, {}).items():
                 r = rules.rule_for(f"controller.asmc.channels.{ch}.{g}")
                 assert r is not None and rules.in_bounds(r, v), (ch, g, v, r and rules.bounds_text(r))
+
+
+def test_the_tuners_search_box_is_inside_the_rules():
+    """`asmc-gcs tune` samples the ASMC's gains from SPACES: a box reaching below a floor would make its trials
+    configuration errors."""
+    from gcs.campaign.tune import SPACES
+
+    for ch, gains in SPACES["asmc"]["vary"].items():
+        for g, (lo, hi) in gains.items():
+            r = rules.rule_for(f"controller.asmc.channels.{ch}.{g}")
+            assert r is not None and rules.in_bounds(r, lo) and rules.in_bounds(r, hi), (ch, g, lo, hi)
