@@ -601,10 +601,10 @@ RULES: tuple[Rule, ...] = (
     Rule("run.mode", "choice", "the two clocks the simulator has", "lockstep or real time",
          choices=("lockstep", "realtime")),
     Rule("run.speed", "number",
-         "0 would stop the clock; the real-time clock's step is 5 ms / speed, and at 1000x that is 5 us, an eighth "
-         "of one Python control step (~40 us per process): beyond it only the late-step count grows (100x already "
-         "draws the speed warning here; --lockstep flies as fast as the machine can)", "real-time speed factor",
-         "", 0.0, 1000.0, True),
+         "real-time speed factor; 0 would stop the clock; the clock's step is 5 ms / speed, and at 1000x that is "
+         "5 us, an eighth of one Python control step (~40 us per process): beyond it only the late-step count "
+         "grows (100x already draws the speed warning here; --lockstep flies as fast as the machine can)",
+         "real-time speed factor", "", 0.0, 1000.0, True),
     Rule("run.seed", "integer", "a random seed; campaigns store it as a 64-bit SQLite INTEGER",
          "the world's random seed", "", 0, 2**63 - 1),
     Rule("run.duration_s", "number", "0: the scenario's length; a day of simulated flight is 17 million steps "

@@ -16,7 +16,6 @@ from asmc_link.common.binlog import read_binlog
 from gcs.session.processes import parse_stats
 from gcs.testkit import GcsTap, free_udp_port
 
-
 LOGGING = mavutil.mavlink.MAV_SYS_STATUS_LOGGING
 
 

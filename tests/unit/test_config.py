@@ -169,7 +169,8 @@ def test_out_of_range_message_format(tmp_path):
     ("run.physics_rate_multiple=0", "run.physics_rate_multiple", "in [1, 20]"),
     ("run.actuator_delay_steps=2", "run.actuator_delay_steps", "0 or 1"),
     ("run.mode=fast", "run.mode", "lockstep, realtime"),
-    ("run.speed=0", "run.speed", "> 0"),
+    ("run.speed=0", "run.speed", "in (0, 1000]"),
+    ("run.speed=1e9", "run.speed", "in (0, 1000]"),
     ("controller.type=lqr", "controller.type", "asmc"),
     ("controller.saturation=soft", "controller.saturation", "tanh, hard"),
     ("controller.asmc.switching=sat", "controller.asmc.switching", "sign, tanh"),
@@ -347,8 +348,9 @@ def test_exit_on_config_error(capsys):
         main()
     assert ei.value.code == 2
     out = capsys.readouterr()
-    assert out.err.strip() == ("config error: --set: run.speed = -1.0: "
-                               "expected a number > 0 (real-time speed factor; 0 would stop the clock)")
+    line = out.err.strip()
+    assert "\n" not in line and line.startswith("config error: --set: run.speed = -1.0: expected a number in "
+                                                 "(0, 1000] (real-time speed factor; 0 would stop the clock; "), line
     assert "Traceback" not in out.err
 
 

@@ -64,7 +64,8 @@ def test_bounds_text():
     r = rules.rule_for("controller.asmc.channels.phi.alpha")
     assert rules.bounds_text(r) == "in (0.5, 200]"
     assert rules.bounds_text(rules.rule_for("controller.asmc.channels.z.alpha")) == "in [6, 200]"
-    assert rules.bounds_text(rules.rule_for("run.speed")) == "> 0"
+    assert rules.bounds_text(rules.rule_for("run.speed")) == "in (0, 1000]"
+    assert rules.bounds_text(rules.rule_for("zenoh.command_timeout_s")) == "> 0"
     assert rules.bounds_text(rules.rule_for("zenoh.command_retries")) == ">= 0"
 
 
