@@ -470,7 +470,8 @@ def test_queryables_answer_bad_payloads_with_errors(hover):
 def test_setpoint_and_param_flood_is_served_and_bounded(hover):
     """1 kHz of the mix for 3 s to the GCS link: every parameter read and set is answered (PARAM_VALUE at the
     GCS port), the setpoints are echoed (once per socket read: at most one echo per 4 control ticks, not one
-    per setpoint), the vehicle holds; SYS_STATUS.load stays under 100 % of the period."""
+    per setpoint), the vehicle holds. (What the flood costs in control deadlines is bench/bench_load.py's: a
+    wall-clock bound here would fail on any loaded machine.)"""
     v, tap = hover.v, hover.tap
     mix = setpoint_param_flood(v.sysid, ALT)
     n = 3000
@@ -504,4 +505,3 @@ def test_setpoint_and_param_flood_is_served_and_bounded(hover):
     watch.assert_held("1 kHz setpoint/param flood")
     hover.alive_and_flying()
     assert send_s < 4.5, f"the flood took {send_s:.1f} s to send"
-    assert s1.load < 1000, f"SYS_STATUS.load {s1.load / 10:.1f} %: an iteration overran the control period"
