@@ -20,12 +20,16 @@ level descent: all four motors at OPEN_LOOP_THRUST of the nominal hover thrust f
 estimated altitude takes at that thrust, plus OPEN_LOOP_SETTLE_S, then motors off. Sensor lost/back transitions
 are events (STATUSTEXT), reported in the air only (sonar and flow not below QUIET_ALT_M: below their range).
 
-Position hold (issue 10): while the horizontal position estimate is absolute (motion capture,
-`Estimator.position_ok`), TAKEOFF holds the point where it started, FLYING and LANDING hold the point where the takeoff
-ended, or the last position setpoint (`set_position_setpoint`, SET_POSITION_TARGET_LOCAL_NED), through
+Position hold (issue 10): while the horizontal position estimate is valid (`local_position_ok`: absolute with
+motion capture, `Estimator.position_ok`, or dead-reckoned on optical flow, PX4's local position without a global one),
+TAKEOFF holds the point where it started, FLYING and LANDING hold the point where the takeoff ended, or the last
+position setpoint (`set_position_setpoint`, SET_POSITION_TARGET_LOCAL_NED), through
 `control.position.PositionController` (controller.position.*): it makes the roll/pitch references, altitude and yaw
-stay the setpoint's. An attitude setpoint with a tilt ends the hold (the paper's altitude/attitude mode); without an
-absolute position that mode is all there is, as before. MISSION flies the scenario's schedule, unchanged.
+stay the setpoint's. On flow the position is the integral of the flow velocity: the velocity feedback stops the
+run-away of the attitude mode (drift of metres in 30 s from the tilt estimate's error), the position drifts slowly
+(bench/position_hold.py). Setpoints in the mocap frame, goto, missions and RTL still need the absolute position.
+An attitude setpoint with a tilt ends the hold (the paper's altitude/attitude mode); without any valid position
+that mode is all there is, as before. MISSION flies the scenario's schedule, unchanged.
 A velocity setpoint (`set_velocity_setpoint`, SET_POSITION_TARGET_LOCAL_NED with vx, vy used) flies the velocity
 loop (`step_velocity`) while setpoints keep coming; VELOCITY_SETPOINT_TIMEOUT_S without one (PX4's offboard loss
 time) holds the position where the vehicle is then.
@@ -38,8 +42,9 @@ Flight modes (`protocol.FlightMode`, the table `protocol.MODES`: what the pilot 
 phase; the HEARTBEAT custom_mode in PX4's layout). The mode each state flies in:
     ready    DISARMED, ARMED (at boot, after landing; arming or disarming leaves a flight-only mode for it)
     hold, position, altitude   selectable on the ground (remembered), flown in FLYING: hold = the position held
-             (absolute position) or altitude and level attitude; position = the same, needs the absolute
-             position, velocity setpoints fly it; altitude = the paper's mode, attitude setpoints, no position loop
+             (absolute or dead-reckoned position) or altitude and level attitude; position = the same, needs a valid
+             position (flow will do), velocity setpoints fly it; altitude = the paper's mode, attitude setpoints,
+             no position loop
     takeoff  TAKEOFF only (then hold, as PX4 loiters after a takeoff)
     mission  MISSION only
     land     LANDING and FAILSAFE only
@@ -590,7 +595,7 @@ class Autopilot:
         self._ramp_z = z
         rate = s.r * gains.yaw_rate_max_rad_s
         self._stick_yaw = yaw = math.atan2(math.sin(self._stick_yaw + rate * dt), math.cos(self._stick_yaw + rate * dt))
-        if self.mode == FlightMode.ALTITUDE or not self.estimator.position_ok:
+        if self.mode == FlightMode.ALTITUDE or not self.local_position_ok:
             tilt = gains.max_tilt_rad
             self.setpoint = (z, s.y * tilt, -s.x * tilt, yaw)
             return Reference((z, vz, 0.0), (s.y * tilt, 0.0, 0.0), (-s.x * tilt, 0.0, 0.0), (yaw, rate, 0.0))
@@ -656,13 +661,20 @@ class Autopilot:
 
     @property
     def position_ok(self) -> bool:
-        """The horizontal position estimate is absolute (motion capture): position hold and setpoints possible."""
+        """The horizontal position estimate is absolute (motion capture): position setpoints, goto, missions."""
         return self.estimator.position_ok
 
+    @property
+    def local_position_ok(self) -> bool:
+        """The horizontal position estimate is valid: absolute (mocap) or dead-reckoned on a fresh flow velocity
+        (PX4's xy_valid without a global position): position hold and the position mode fly on it."""
+        pos = self.estimator.position
+        return pos.position_ok or pos.relative
+
     def _hold_here(self, yaw_rad: float) -> None:
-        """Hold the estimated horizontal position from now, if it is absolute (else the attitude mode stays)."""
+        """Hold the estimated horizontal position from now, if it is valid (else the attitude mode stays)."""
         self.vel_ne = None
-        if self.estimator.position_ok:
+        if self.local_position_ok:
             self.hold_ne = self.estimator.position_ned
             self.position_ctrl.reset(yaw_rad)
         else:
@@ -697,12 +709,13 @@ class Autopilot:
         """Hold the reference's altitude and yaw, and the position (the one held already, else here) while it is
         absolute, level; TAKEOFF/MISSION -> FLYING, mode `mode`. Without an absolute position: the reference's
         attitude as well (the hold of before, kept for the callers that hold at the end of a flight phase, so
-        the default flights stay the same), or level with `level` (the mode hold, the offboard loss)."""
+        the default flights stay the same), or with `level` (the mode hold, the offboard loss) level, holding the
+        dead-reckoned position if there is one (`local_position_ok`)."""
         r = self.ref
         self.setpoint = (r.z[0], r.phi[0], r.theta[0], r.psi[0])
         self._status = None
         self.vel_ne = None
-        if self.estimator.position_ok:
+        if self.estimator.position_ok or (level and self.local_position_ok):
             if self.hold_ne is None:
                 self._hold_here(r.psi[0])
             self.setpoint = (r.z[0], 0.0, 0.0, r.psi[0])
@@ -861,10 +874,10 @@ class Autopilot:
 
     def _position_hold(self, ref: Reference) -> Reference:
         """`ref` with the roll/pitch references of the position loop toward `hold_ne`, while the position is
-        absolute; else `ref` as it is (the attitude mode)."""
+        valid (`local_position_ok`); else `ref` as it is (the attitude mode)."""
         hold = self.hold_ne
         est = self.est
-        if hold is None or est is None or not self.estimator.position_ok:
+        if hold is None or est is None or not self.local_position_ok:
             return ref
         p = self.estimator.position
         vel = self.vel_ne

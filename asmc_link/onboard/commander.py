@@ -177,8 +177,8 @@ class Commander:
                 return Decision(DENIED, f"offboard: {reason}")
             ap.offboard()
             return OK
-        if mode == FlightMode.POSITION and not ap.position_ok:
-            return Decision(DENIED, "position: no absolute position (motion capture)")
+        if mode == FlightMode.POSITION and not ap.local_position_ok:  # (PX4: flow's local position will do)
+            return Decision(DENIED, "position: no valid position (motion capture or optical flow)")
         if mode in (FlightMode.HOLD, FlightMode.POSITION, FlightMode.ALTITUDE):
             if on_ground:
                 ap.select_mode(mode)  # (PX4: selected on the ground, flown after the takeoff)

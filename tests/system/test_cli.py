@@ -232,17 +232,20 @@ def test_fly_mambo1_through_the_cli_while_mambo2_stays_put(pair):
     v.wait_for("status", lambda s: s["flight_state"] == "flying", timeout=5, what="flying")
     holds(v, "altitude", lambda a: abs(a["altitude_m"] - 0.5) < ALT_TOL_M, 1.0, "holding 0.5 m")
 
-    # flight modes (issue 10): hold after the takeoff, as PX4 loiters; altitude is the paper's mode; position
-    # needs motion capture (off here) and ready is for the ground: refused with the vehicle's reason, exit 1
+    # flight modes (issue 10): hold after the takeoff, as PX4 loiters; position flies on the flow's dead reckoning
+    # (motion capture is off here); altitude is the paper's mode; ready is for the ground: refused with the
+    # vehicle's reason, exit 1
     assert v.status()["flight_mode"] == "hold"
+    proc = v.cli("mode", "position", "--wait", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert last_json(proc)["reply"]["result_name"] == "ACCEPTED" and v.status()["flight_mode"] == "position"
     proc = v.cli("mode", "altitude", "--wait", "--json")
     assert proc.returncode == 0, proc.stderr
     assert last_json(proc)["reply"]["result_name"] == "ACCEPTED"
     assert v.status()["flight_mode"] == "altitude" and v.status()["flight_state"] == "flying"
-    for name, needle in (("position", "no absolute position"), ("ready", "in flight")):
-        proc = v.cli("mode", name)
-        line = one_line_error(proc)
-        assert proc.returncode == 1 and "DENIED" in line and needle in line, line
+    proc = v.cli("mode", "ready")
+    line = one_line_error(proc)
+    assert proc.returncode == 1 and "DENIED" in line and "in flight" in line, line
     assert v.status()["flight_mode"] == "altitude"
     bad = v.cli("mode", "flying")
     assert bad.returncode == 2 and "invalid choice: 'flying'" in bad.stderr and "hold" in bad.stderr

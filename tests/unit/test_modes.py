@@ -111,7 +111,6 @@ def test_every_mode_in_flight_and_the_bus_state_follows_the_vehicle_at_every_ste
 
 
 @pytest.mark.parametrize("mode, reason", [
-    (FlightMode.POSITION, "position: no absolute position (motion capture)"),
     (FlightMode.MISSION, "disarmed"),
     (FlightMode.LAND, "not flying"),
     (FlightMode.TAKEOFF, "disarmed"),
@@ -124,17 +123,43 @@ def test_refusals_have_their_reason_and_change_nothing(mode, reason):
     assert (f.ap.state, f.ap.mode, f.ap.setpoint, f.ap.hold_ne) == before
 
 
-def test_hold_without_an_absolute_position_holds_altitude_level():
+def test_hold_without_an_absolute_position_holds_the_dead_reckoned_position_level():
     f = Flight("sensors.mocap.enabled=false", "disturbance.wind.enabled=false")
     f.run(0.5)
     f.cm.arm()
     f.cm.takeoff(0.5)
     f.run(5.0)
     assert f.cm.setpoint(0.5, 0.05, 0.0, 0.0) is None and f.ap.mode == FlightMode.ALTITUDE
+    assert f.ap.hold_ne is None
     assert f.cm.change_mode(FlightMode.HOLD).reason is None
-    assert f.ap.mode == FlightMode.HOLD and f.ap.hold_ne is None and f.ap.setpoint[1:3] == (0.0, 0.0)
+    assert f.ap.mode == FlightMode.HOLD and f.ap.setpoint[1:3] == (0.0, 0.0)
+    assert f.ap.hold_ne is not None and not f.ap.position_ok and f.ap.local_position_ok  # on the flow
     f.run(2.0)
     assert f.ap.state == FlightState.FLYING and abs(f.sim.plant.state[2] + 0.5) < 0.1
+
+
+def test_position_mode_flies_on_flow_and_is_refused_when_the_flow_is_lost():
+    """No mocap: position mode is accepted on the flow's dead reckoning (PX4's local position); with the flow
+    out (a dropout from 8 s) there is no valid position: refused with the reason, nothing changes, and the hold
+    falls back to the level attitude mode until the flow is back."""
+    f = Flight("sensors.mocap.enabled=false", "disturbance.wind.enabled=false",
+               "faults.sensors=[{t_s: 8, duration_s: 3, sensor: flow, kind: dropout}]")
+    f.run(0.5)
+    f.cm.arm()
+    f.cm.takeoff(0.5)
+    f.run(5.0)
+    assert f.cm.change_mode(FlightMode.POSITION).reason is None and f.ap.mode == FlightMode.POSITION
+    f.cm.change_mode(FlightMode.HOLD)
+    f.run(3.0)  # t = 8.5 s: the flow out for 0.5 s
+    assert not f.ap.local_position_ok
+    before = (f.ap.state, f.ap.mode, f.ap.setpoint, f.ap.hold_ne)
+    assert f.cm.change_mode(FlightMode.POSITION) == (
+        M.MAV_RESULT_DENIED, "position: no valid position (motion capture or optical flow)")
+    assert (f.ap.state, f.ap.mode, f.ap.setpoint, f.ap.hold_ne) == before
+    f.run(0.1)
+    assert f.ap.ref.phi[0] == 0.0 and f.ap.ref.theta[0] == 0.0  # no position loop: level
+    f.run(3.0)  # the flow back at 11 s
+    assert f.ap.local_position_ok and f.cm.change_mode(FlightMode.POSITION).reason is None
 
 
 def test_return_to_launch_climbs_flies_home_lands_and_disarms():

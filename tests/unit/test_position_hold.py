@@ -1,7 +1,8 @@
 """Position hold with motion capture (issue 10, item 3), flown in process (the Simulator and Autopilot of the real
 processes, gcs/session/inprocess.py) on the free-flight-hover scenario (free-flight aerodynamics, mocap on), measured
 on the simulator's ground truth: the takeoff holds the start point, a position setpoint is reached and held; without
-mocap the attitude mode stays and a position setpoint is refused with its reason."""
+mocap the takeoff holds on the flow's dead reckoning (it drifted metres in the attitude mode before) and a position
+setpoint is refused with its reason."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import math
 import pytest
 
 from asmc_link.common.config import load_config
-from asmc_link.common.protocol import FlightState
+from asmc_link.common.protocol import FlightMode, FlightState
 from asmc_link.onboard.autopilot import Autopilot
 from asmc_link.onboard.commander import Commander
 from gcs.session.inprocess import to_step
@@ -64,7 +65,7 @@ def test_takeoff_holds_the_start_point_and_a_setpoint_half_a_metre_north_is_reac
     assert mean < min(0.05, mean_cm / 100) and peak < max_cm / 100, (peak, rms, mean)
 
 
-def test_a_tilt_setpoint_ends_the_hold_and_without_mocap_there_is_no_position_mode():
+def test_a_tilt_setpoint_ends_the_hold_and_without_mocap_there_are_no_position_setpoints():
     f = Flight("disturbance.wind.enabled=false")
     f.run(1.0)
     f.cm.arm()
@@ -78,9 +79,30 @@ def test_a_tilt_setpoint_ends_the_hold_and_without_mocap_there_is_no_position_mo
     g.cm.arm()
     g.cm.takeoff(0.5)
     g.run(4.0)
-    assert g.ap.hold_ne is None and not g.ap.position_ok
+    held = g.ap.hold_ne
+    assert held is not None and not g.ap.position_ok  # held on the flow's dead reckoning
     assert g.cm.position_setpoint(0.5, 0.0, 0.5, 0.0) == "no absolute position (motion capture)"
-    assert g.ap.hold_ne is None
+    assert g.ap.hold_ne == held
+
+
+# measured (bench/position_hold.py, 30 s, seeds 1-3): calm air max 6.2-7.8 cm; wind max 10.8-17.6 cm. In the
+# attitude mode (no position loop: before the flow fed the hold) 4.2-8.4 m calm, 8.1-15.2 m in wind.
+@pytest.mark.parametrize("wind, max_m", [(False, 0.2), (True, 0.4)])
+def test_flow_only_hold_stays_near_the_start_point(wind, max_m):
+    """No mocap: the takeoff and the hold fly on the position filter's flow velocity and its integral; 30 s of
+    hold stay within max_m of the start point on ground truth, and the estimate stays relative, never absolute."""
+    f = Flight("sensors.mocap.enabled=false", f"disturbance.wind.enabled={'true' if wind else 'false'}")
+    f.run(1.0)
+    assert f.cm.arm().reason is None and f.cm.takeoff(0.5).reason is None
+    assert f.ap.hold_ne is not None
+    n0, e0 = f.sim.plant.state[0], f.sim.plant.state[1]
+    f.run(5.0)
+    assert f.ap.state == FlightState.FLYING and f.ap.mode == FlightMode.HOLD
+    track = f.run(30.0)
+    peak, _, _ = _stats(track, n0, e0)
+    assert peak < max_m, peak
+    p = f.ap.estimator.position
+    assert p.relative and not p.position_ok and f.ap.hold_ne is not None
 
 
 def test_position_setpoints_are_checked():
