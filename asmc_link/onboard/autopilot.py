@@ -285,7 +285,8 @@ class Autopilot:
             st = self._status = VehicleStatus(
                 self._last_us or 0, state, state != FlightState.DISARMED, self.est, self.ref, self.setpoint,
                 self.out, self.motors_norm, tuple(self.health.lost), horizontal_of(self.estimator),
-                bool(getattr(self.estimator, "position_ok", False)), self.mode, battery=self.battery)
+                bool(getattr(self.estimator, "position_ok", False)), self.mode, battery=self.battery,
+                local_position_ok=self.local_position_ok)
         return st
 
     def prearm_ok(self) -> bool:

@@ -28,6 +28,7 @@ class VehicleStatus(NamedTuple):
     position_ok: bool = False  # the horizontal position is absolute (motion capture), not dead-reckoned
     mode: FlightMode = FlightMode.READY  # the flight mode (HEARTBEAT custom_mode)
     battery: Any = None  # battery.BatteryEstimate of the battery monitor, None before its first sample
+    local_position_ok: bool = False  # the horizontal position is valid: absolute, or dead-reckoned on fresh flow
 
     @property
     def target(self) -> tuple[float, float, float, float, float]:

@@ -6,10 +6,11 @@ binding of the test extra) against a real controller + simulator pair on free po
   capture on), arm, take off to MIS_TAKEOFF_ALT (PX4's parameter, which MAVSDK's takeoff reads), land, disarm
   on touchdown; the altitude and the horizontal hold checked on the simulator's ground truth (sim.bin);
 - without motion capture MAVSDK must not see an absolute position: is_global_position_ok stays false on the
-  ground and in the air (SYS_STATUS has no GPS or vision-position bit then). is_local_position_ok is not
-  checked: MAVSDK sets it on every LOCAL_POSITION_NED it receives (telemetry_impl.cpp,
-  process_position_velocity_ned), and the vehicle streams its dead-reckoned LOCAL_POSITION_NED always (the
-  bridge's altitude comes from it); PX4 streams it only with a valid horizontal estimate;
+  ground and in the air (SYS_STATUS has no GPS or vision-position bit then). is_local_position_ok follows PX4:
+  PX4 streams LOCAL_POSITION_NED only with a valid horizontal estimate (xy_valid, which flow dead reckoning is),
+  and MAVSDK sets the flag on every one it receives (telemetry_impl.cpp, process_position_velocity_ned) and from
+  SYS_STATUS's flow / vision / GPS bits; so it is true on flow, and false in the air with the flow out too (the
+  vehicle then sends LOCAL_POSITION_NED to the bridge's link alone);
 - all_params: MAVSDK's param plugin lists every parameter with the vehicle's values.
 """
 
@@ -110,7 +111,27 @@ def test_without_mocap_mavsdk_sees_no_absolute_position(mavsdk_vehicle):
     assert until(lambda: abs(tel.position().relative_altitude_m - 0.5) < 0.05, 20)
     end = time.monotonic() + 2.5
     while time.monotonic() < end:
-        assert not tel.health().is_global_position_ok, "flow dead reckoning reported as a global position"
+        h = tel.health()
+        assert not h.is_global_position_ok, "flow dead reckoning reported as a global position"
+        assert h.is_local_position_ok, "flow dead reckoning is a valid local position (PX4's xy_valid)"
+        time.sleep(0.1)
+    action.land()
+    assert until(lambda: not tel.armed(), 30)
+
+
+def test_without_mocap_and_flow_mavsdk_sees_no_local_position_in_the_air(mavsdk_vehicle):
+    """The flow out for the whole flight: valid on the ground (the vehicle knows it rests), not in the air."""
+    v, system = mavsdk_vehicle("faults.sensors=[{t_s: 0, duration_s: 100000, sensor: flow, kind: dropout}]")
+    tel, action = Telemetry(system), Action(system)
+    assert until(lambda: tel.health().is_local_position_ok and tel.health().is_armable, 30), tel.health()
+    action.set_takeoff_altitude(0.5)
+    action.arm()
+    action.takeoff()
+    assert until(lambda: tel.position().relative_altitude_m > 0.3, 20)
+    assert until(lambda: not tel.health().is_local_position_ok, 3), tel.health()  # (the next SYS_STATUS)
+    end = time.monotonic() + 1.5
+    while time.monotonic() < end:  # and no LOCAL_POSITION_NED sets it again
+        assert not tel.health().is_local_position_ok
         time.sleep(0.1)
     action.land()
     assert until(lambda: not tel.armed(), 30)

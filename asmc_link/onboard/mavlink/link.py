@@ -100,6 +100,7 @@ class GcsLink:
         self.port = port
         self.streams = Streams(port, autopilot.status, autopilot.prearm_ok, self._counts, home_t, self.sysid)
         self.streams.window_max_load = self._load
+        self.streams.send_onboard = self._send_onboard
         self.commander = Commander(autopilot)
         self.commands = CommandProtocol(port, self.commander, self.streams, lambda: self._t_us, self._flush)
         self.setpoints = SetpointProtocol(port, self.commander, self._flush)
@@ -162,6 +163,13 @@ class GcsLink:
                 self.sock.sendto(buf, d)
             except OSError:
                 pass
+
+    def _send_onboard(self, buf: bytes) -> None:
+        """To the bridge's link alone (streams.Streams.emit_due: what PX4 sends only with a valid position)."""
+        try:
+            self.sock.sendto(buf, self.dests[2])
+        except OSError:
+            pass
 
     def _pack(self, msg: Any) -> bytes:
         if self.signing is not None:

@@ -409,6 +409,8 @@ class Streams:
         self.stalled = True  # no sensor steps lately (the idle path): IMU and AHRS not healthy
         self.heartbeat_wall_s = 0.0  # wall time of the last HEARTBEAT built
         self.window_max_load: Callable[[], int] = lambda: 0  # SYS_STATUS load (the controller's tick timing)
+        # to the bridge's link alone (None: to every link): LOCAL_POSITION_NED without a valid position
+        self.send_onboard: Callable[[bytes], None] | None = None
         self._drop_prev = (0, 0)
         self.encode_clamped = 0  # frames packed after clamping a field (module docstring)
         self.encode_dropped = 0  # messages dropped: their builder could not make them
@@ -515,21 +517,37 @@ class Streams:
         return out
 
     def emit_due(self, t_us: int) -> None:
-        """Send every stream due at t_us and schedule its next time."""
+        """Send every stream due at t_us and schedule its next time. LOCAL_POSITION_NED without a valid horizontal
+        position goes to the bridge's link alone (`send_onboard`): PX4 sends it only while its local position is
+        valid (xy_valid: with flow too), and MAVSDK's is_local_position_ok follows it; the bridge needs it always.
+        The frames keep their order (their sequence numbers)."""
         bufs: list[bytes] = []
+        onboard_from = onboard_to = -1  # bufs[onboard_from:onboard_to] go to the bridge alone
         nxt = None
         for mid, interval in self.intervals_us.items():
             if interval <= 0:
                 continue
             due = self._due_us[mid]
             if t_us >= due:
-                bufs.extend(self.build(mid, t_us))
+                if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED and self.send_onboard is not None \
+                        and not self._status().local_position_ok:
+                    onboard_from = len(bufs)
+                    bufs.extend(self.build(mid, t_us))
+                    onboard_to = len(bufs)
+                else:
+                    bufs.extend(self.build(mid, t_us))
                 due = max(due + interval, t_us + 1) if due else t_us + interval
                 self._due_us[mid] = due
             nxt = due if nxt is None or due < nxt else nxt
         self.next_us = nxt if nxt is not None else t_us + 1_000_000
-        for b in bufs:
-            self.port.send(b)
+        if onboard_to < 0:
+            for b in bufs:
+                self.port.send(b)
+            return
+        send, onboard = self.port.send, self.send_onboard
+        assert onboard is not None
+        for i, b in enumerate(bufs):
+            (onboard if onboard_from <= i < onboard_to else send)(b)
 
     # ---- MAV_CMD_SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE ---------------------------
     def frames_per_s(self, skip: int | None = None) -> float:
