@@ -384,6 +384,11 @@ class Autopilot:
             return "disarmed"
         if st in (FlightState.LANDING, FlightState.FAILSAFE):
             return f"{st.name.lower()}"
+        s = self.settings  # an uploaded mission's items against the fence again: it may have changed since the upload
+        for it in self.mission_items[self.mission_first:]:
+            p = nav.fence_problem(it, s.min_altitude_m, s.max_altitude_m, self.position_gains.max_distance_m)
+            if p is not None:
+                return f"mission item {it.seq}: {p[1]}"
         return None
 
     def deny_setpoint(self) -> str | None:
@@ -477,6 +482,10 @@ class Autopilot:
     def land(self, failsafe: bool = False, keep_mode: bool = False) -> None:
         # the descent ramp starts where the vehicle is when that is above its reference (pushed up through a
         # geofence, say): a ramp from the reference would cut the thrust and drop it
+        if self.nav is not None:  # an uploaded mission (navigator.py) ends: the landing holds the point it was at
+            self.nav = None
+            if self.hold_ne is None and self.local_position_ok:
+                self._hold_here(self.ref.psi[0])
         est = self.est
         self._ramp_z = max(self.ref.z[0], est.z_m) if est is not None else self.ref.z[0]
         self._touchdown_s = 0.0

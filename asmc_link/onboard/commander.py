@@ -106,7 +106,8 @@ class Commander:
     def mission_start(self) -> Decision:
         s = self.settings
         reason = self.ap.deny_mission_start()
-        # ---- uploaded mission (navigator.py): needs an absolute position; its items were fenced at upload ----
+        # ---- uploaded mission (navigator.py): needs an absolute position; its items are fenced at upload and ----
+        # ---- again here (deny_mission_start: the fence may have changed) ----
         if self.ap.mission_items:
             if reason is None and not self.ap.position_ok:
                 reason = "uploaded mission needs an absolute position (motion capture)"

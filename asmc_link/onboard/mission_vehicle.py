@@ -5,8 +5,6 @@ around home), with MAV_MISSION_INVALID_PARAM7 (altitude) or MAV_MISSION_INVALID_
 
 from __future__ import annotations
 
-import math
-
 from asmc_link.common.mavio import mavlink as M
 from asmc_link.common.mission_items import MissionItem, Problem
 from asmc_link.common.protocol import FlightState
@@ -35,17 +33,9 @@ class MissionVehicle:
         return "an uploaded mission is being flown" if self.flying_mission() else None
 
     def mission_item_problem(self, item: MissionItem) -> Problem | None:
-        it = nav.nav_item(item, self.home)
         s = self.ap.settings
-        if it.alt_m is not None and not s.min_altitude_m <= it.alt_m <= s.max_altitude_m:
-            return (M.MAV_MISSION_INVALID_PARAM7, f"altitude {it.alt_m:.2f} m outside the geofence "
-                    f"[{s.min_altitude_m:g}, {s.max_altitude_m:g}] m")
-        if it.north_m is not None and it.east_m is not None:
-            r = self.ap.position_gains.max_distance_m
-            if math.hypot(it.north_m, it.east_m) > r:
-                return (M.MAV_MISSION_INVALID_PARAM5_X, f"({it.north_m:.2f}, {it.east_m:.2f}) m outside the "
-                        f"{r:g} m geofence radius")
-        return None
+        return nav.fence_problem(nav.nav_item(item, self.home), s.min_altitude_m, s.max_altitude_m,
+                                 self.ap.position_gains.max_distance_m)
 
     def mission_loaded(self, items: tuple[MissionItem, ...]) -> None:
         ap = self.ap

@@ -138,6 +138,20 @@ def nav_item(it: MissionItem, home: Home) -> NavItem:
     return NavItem(it.seq, cmd, n, e, None if cmd == NAV_LAND else alt, hold, radius, yaw)
 
 
+def fence_problem(item: NavItem, min_alt_m: float, max_alt_m: float, max_distance_m: float
+                  ) -> tuple[int, str] | None:
+    """Why an item's point is outside the geofence (altitude [min_alt_m, max_alt_m], horizontal max_distance_m
+    around home), as (MAV_MISSION_RESULT, reason), or None: checked at upload and again when the mission starts
+    (the fence may have changed in between, GF_ALT_MIN / GF_ALT_MAX)."""
+    if item.alt_m is not None and not min_alt_m <= item.alt_m <= max_alt_m:
+        return (M.MAV_MISSION_INVALID_PARAM7, f"altitude {item.alt_m:.2f} m outside the geofence "
+                f"[{min_alt_m:g}, {max_alt_m:g}] m")
+    if item.north_m is not None and item.east_m is not None and math.hypot(item.north_m, item.east_m) > max_distance_m:
+        return (M.MAV_MISSION_INVALID_PARAM5_X, f"({item.north_m:.2f}, {item.east_m:.2f}) m outside the "
+                f"{max_distance_m:g} m geofence radius")
+    return None
+
+
 def start(index: int, position: tuple[float, float, float], yaw_rad: float, t_s: float, cfg: NavConfig,
           climb_to_m: float | None = None) -> NavState:
     """The mission from item `index`, its first leg starting at `position` (north, east, altitude); `climb_to_m`:
