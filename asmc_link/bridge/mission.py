@@ -164,7 +164,25 @@ class MissionTransfer:
                                                   short32(m.param4), int(m.x), int(m.y), short32(m.z))))
         link.send(link.tx_mav.mission_ack_encode(ts, tc, mavlink.MAV_MISSION_ACCEPTED, MISSION))
         return {"ok": True, "result": 0, "result_name": "ACCEPTED", "count": count, "items": items,
-                "elapsed_s": round(time.monotonic() - t0, 3)}
+                "home": self._home(t0), "elapsed_s": round(time.monotonic() - t0, 3)}
+
+    def _home(self, t0: float) -> list[float]:
+        """The vehicle's HOME_POSITION as [latitude deg, longitude deg, AMSL m] (a .plan's plannedHomePosition):
+        the one the bridge heard last (streamed at 0.5 Hz), else asked for (MAV_CMD_REQUEST_MESSAGE)."""
+        q = self.q
+        h = q.state.home
+        if h is not None:
+            return [h["lat_deg"], h["lon_deg"], h["alt_amsl_m"]]
+        link = q.link
+        ts, tc = link.target
+        w = q.waiters.expect(lambda m: m.get_type() == "HOME_POSITION")
+        try:
+            m = self._ask(w, link.tx_mav.command_long_encode(ts, tc, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                             mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0),
+                          "home position", t0)
+        finally:
+            q.waiters.unexpect(w)
+        return [m.latitude * 1e-7, m.longitude * 1e-7, m.altitude / 1000.0]
 
     def clear(self, args: dict) -> dict:
         q = self.q

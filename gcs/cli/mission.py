@@ -71,10 +71,7 @@ def cmd_download(args: argparse.Namespace) -> int:
     with ground_station(args) as gs:
         v = pick_vehicle(gs, args)
         reply = gs.command(v, "mission_download", timeout=args.timeout)
-    from asmc_link.common import config as cfgmod
-
-    h = cfgmod.load_config()["links"]["home"]
-    doc = plan_document(reply["items"], [h["latitude_deg"], h["longitude_deg"], h["altitude_amsl_m"]])
+    doc = plan_document(reply["items"], reply["home"])  # plannedHomePosition: the vehicle's HOME_POSITION
     text = json.dumps(doc, indent=2)
     if args.plan:
         try:

@@ -187,6 +187,20 @@ def test_cli_plan_upload_download_refusal_and_mission_end_leaves_state_mission(a
     v.wait_for("status", lambda s: s.get("flight_state") == "flying", timeout=3)
 
 
+def test_cli_download_writes_the_vehicles_home_as_planned_home(asmc_fleet, tmp_path):
+    """plannedHomePosition comes from the vehicle's HOME_POSITION (here not the packaged default the CLI would load)."""
+    home = (46.5, 7.25, 1200.0)
+    (v,) = asmc_fleet(1, overrides=(MOCAP, f"links.home.latitude_deg={home[0]}", f"links.home.longitude_deg={home[1]}",
+                                    f"links.home.altitude_amsl_m={home[2]}"))
+    plan = _plan(tmp_path, [(22, 3, [0, 0, 0, None, home[0], home[1], 0.6])])
+    assert v.cli("mission", "upload", str(plan)).returncode == 0
+    out = tmp_path / "down.plan"
+    r = v.cli("mission", "download", str(out))
+    assert r.returncode == 0, r.stderr
+    planned = json.loads(out.read_text())["mission"]["plannedHomePosition"]
+    assert planned == pytest.approx(list(home), abs=1e-6), planned
+
+
 def test_waypoint_scenario_flies_end_to_end_in_lockstep(tmp_path, run_dir_of):
     proc, result = fly(tmp_path, "--scenario", "waypoints", "--lockstep", "--zenoh",
                        f"tcp/127.0.0.1:{free_tcp_port()}")
