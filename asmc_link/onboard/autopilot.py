@@ -812,7 +812,8 @@ class Autopilot:
             self._ramp_z = max(out.alt_m, self._ramp_z - self.descent_rate_m_s * self.dt_s)
         r = self.position_ctrl.step(p.pn, p.pe, p.vn, p.ve, est.psi_rad,
                                     PositionSetpoint(out.north_m, out.east_m, self._ramp_z, out.yaw_rad,
-                                                     out.vn_ff_m_s, out.ve_ff_m_s, vz), self.dt_s)
+                                                     out.vn_ff_m_s, out.ve_ff_m_s, vz, out.an_ff_m_s2,
+                                                     out.ae_ff_m_s2), self.dt_s)
         ref = Reference((self._ramp_z, vz, 0.0), r.phi, r.theta, r.psi)
         if out.finished or out.land:
             self.events.append(info("Mission complete"))

@@ -8,8 +8,8 @@ is; LOCAL_NED: -z), yaw from param4 in degrees (NaN: keep the yaw).
 
 Legs: each positioned item is flown from where the previous one ended (its target, or where the mission started)
 by a setpoint that moves along the straight leg at the mission speed (`NavConfig.speed_m_s`, DO_CHANGE_SPEED
-changes it), speeding up and slowing down at LEG_ACCEL_M_S2, with that velocity as feedforward, altitude
-interpolated along the leg. An item is reached when the
+changes it), speeding up and slowing down at LEG_ACCEL_M_S2, with that velocity and acceleration as
+feedforward, altitude interpolated along the leg. An item is reached when the
 setpoint has arrived, the vehicle is inside its acceptance radius (param2 of NAV_WAYPOINT, else the default) and
 within `alt_acceptance_m` of its altitude, and then stayed for its hold time (NAV_WAYPOINT param1, NAV_LOITER_TIME
 param1). NAV_TAKEOFF climbs over the point where it begins; a mission started on the ground whose first item is
@@ -35,27 +35,34 @@ from asmc_link.common.mission_items import (
 )
 
 EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius (the flat-earth projection's scale)
-LEG_ACCEL_M_S2 = 0.25  # the leg setpoint speeds up and slows down at this rate (a trapezoidal speed profile): the
-                       # position loop has no acceleration feedforward, so the vehicle lags its setpoint and
-                       # overshoots a corner; measured on the waypoints scenario 0.175 m at 0.5 m/s^2, 0.10 m here
+LEG_ACCEL_M_S2 = 0.25  # the leg setpoint speeds up and slows down at this rate (a trapezoidal speed profile), given
+                       # to the position loop as acceleration feedforward; without it the vehicle lagged its setpoint
+                       # and overshot a corner (waypoints scenario: 0.175 m at 0.5 m/s^2, 0.10 m here; 0.017 m with)
 
 
 def leg_profile(length_m: float, speed_m_s: float, accel_m_s2: float, t_s: float) -> tuple[float, float]:
     """(distance along the leg, speed) at t_s into it: a trapezoidal (or, on a short leg, triangular) profile."""
+    s, v, _ = leg_profile_accel(length_m, speed_m_s, accel_m_s2, t_s)
+    return s, v
+
+
+def leg_profile_accel(length_m: float, speed_m_s: float, accel_m_s2: float,
+                      t_s: float) -> tuple[float, float, float]:
+    """`leg_profile` with the profile's acceleration along the leg: (distance, speed, acceleration)."""
     if t_s <= 0.0:
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0
     v = min(speed_m_s, math.sqrt(accel_m_s2 * length_m))
     ta = v / accel_m_s2
     da = 0.5 * v * ta
     tc = (length_m - 2.0 * da) / v if v > 0.0 else 0.0
     if t_s < ta:
-        return 0.5 * accel_m_s2 * t_s * t_s, accel_m_s2 * t_s
+        return 0.5 * accel_m_s2 * t_s * t_s, accel_m_s2 * t_s, accel_m_s2
     if t_s < ta + tc:
-        return da + v * (t_s - ta), v
+        return da + v * (t_s - ta), v, 0.0
     left = 2.0 * ta + tc - t_s
     if left <= 0.0:
-        return length_m, 0.0
-    return length_m - 0.5 * accel_m_s2 * left * left, accel_m_s2 * left
+        return length_m, 0.0, 0.0
+    return length_m - 0.5 * accel_m_s2 * left * left, accel_m_s2 * left, -accel_m_s2
 
 
 class Home(NamedTuple):
@@ -105,6 +112,8 @@ class NavOutput(NamedTuple):
     reached: tuple[int, ...] = ()  # seqs reached this step
     finished: bool = False  # the mission ended this step (hold at the setpoint)
     land: bool = False  # the mission ended this step in a landing (NAV_LAND, NAV_RETURN_TO_LAUNCH)
+    an_ff_m_s2: float = 0.0  # the leg profile's acceleration (feedforward to the position loop)
+    ae_ff_m_s2: float = 0.0
 
 
 def to_ned(home: Home, lat_deg: float, lon_deg: float) -> tuple[float, float]:
@@ -201,12 +210,13 @@ def step(items: tuple[NavItem, ...], st: NavState, position: tuple[float, float,
     dn, de = tn - n0, te - e0
     length = math.hypot(dn, de)
     if length > 1e-6:
-        s, speed = leg_profile(length, st.speed_m_s, LEG_ACCEL_M_S2, t_s - st.t0_s)
+        s, speed, acc = leg_profile_accel(length, st.speed_m_s, LEG_ACCEL_M_S2, t_s - st.t0_s)
         if s < length:
             f = s / length
             sp = (n0 + f * dn, e0 + f * de, a0 + f * (ta - a0))
             v = speed / length
-            return st, NavOutput(*sp, yaw, v * dn, v * de, tuple(reached))
+            a = acc / length
+            return st, NavOutput(*sp, yaw, v * dn, v * de, tuple(reached), an_ff_m_s2=a * dn, ae_ff_m_s2=a * de)
     radius = it.radius_m if it.radius_m > 0.0 else cfg.acceptance_radius_m
     pn, pe, pa = position
     inside = math.hypot(pn - tn, pe - te) <= radius and abs(pa - ta) <= cfg.alt_acceptance_m

@@ -210,6 +210,8 @@ def test_waypoint_scenario_flies_end_to_end_in_lockstep(tmp_path, run_dir_of):
     assert ms["legs_reached"] == 4 and len(ms["legs"]) == 4
     assert ms["cross_track_max_m"] < 0.05, ms
     assert all(1.5 < lg["time_s"] < 5.0 for lg in ms["legs"]), ms["legs"]
+    # the leg profile's acceleration feedforward: 0.016-0.018 m past a corner (seeds 1-3; 0.10 m without it)
+    assert max(lg["overshoot_m"] for lg in ms["legs"]) < 0.04, ms["legs"]
     mlog = mavutil.mavlink_connection(str(run / "flight.tlog"))
     reached = []
     while (m := mlog.recv_match(type="MISSION_ITEM_REACHED")) is not None:

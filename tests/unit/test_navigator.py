@@ -158,3 +158,22 @@ def test_a_mission_started_on_the_ground_without_takeoff_climbs_first():
     st, out = nav.step(items, st, (0.0, 0.0, 1.15), 6.0, CFG)
     assert st.climb_to_m is None and st.t0_s == 6.0 and st.start == (0.0, 0.0, 1.2)
     assert out.alt_m == 1.2 and out.north_m == 0.0  # the leg starts now, at that altitude
+
+
+def test_leg_profile_acceleration_is_the_speeds_derivative_and_the_step_gives_it_along_the_leg():
+    for length in (0.1, 1.5):
+        for k in range(1, 2000):
+            t = k * 0.005
+            s, v, a = nav.leg_profile_accel(length, 0.5, 0.25, t)
+            assert (s, v) == nav.leg_profile(length, 0.5, 0.25, t)
+            _, v2, _ = nav.leg_profile_accel(length, 0.5, 0.25, t + 1e-6)
+            if abs(v2 - v) > 1e-12 or a != 0.0:  # (away from the phase switches: a = dv/dt)
+                assert a in (0.25, -0.25, 0.0) and (v2 - v) / 1e-6 == pytest.approx(a, abs=1e-3)
+    items = (item(0, M.MAV_CMD_NAV_WAYPOINT, 0.0, 1.5, 1.0),)  # a leg east
+    st = nav.start(0, (0.0, 0.0, 1.0), 0.0, 0.0, CFG)
+    _, out = nav.step(items, st, (0.0, 0.0, 1.0), 0.5, CFG)  # speeding up
+    assert out.an_ff_m_s2 == pytest.approx(0.0, abs=1e-12) and out.ae_ff_m_s2 == pytest.approx(nav.LEG_ACCEL_M_S2)
+    _, out = nav.step(items, st, (0.0, 0.5, 1.0), 2.5, CFG)  # cruising
+    assert out.ae_ff_m_s2 == 0.0 and out.ve_ff_m_s == pytest.approx(0.5)
+    _, out = nav.step(items, st, (0.0, 1.2, 1.0), 4.5, CFG)  # slowing down
+    assert out.ae_ff_m_s2 == pytest.approx(-nav.LEG_ACCEL_M_S2)

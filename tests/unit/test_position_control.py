@@ -150,3 +150,26 @@ def test_position_gains_are_validated():
         load_config(overrides=["controller.position.max_tilt_rad=0.9"])  # above controller.limits.max_tilt_rad
     with pytest.raises(ValueError):
         PositionGains.from_dict({"max_speed_m_s": 0.0})
+
+
+def test_acceleration_feedforward_tracks_an_accelerating_setpoint_with_less_lag(gains):
+    """A setpoint accelerating at 0.25 m/s^2 (a mission leg's profile): with its acceleration as feedforward the
+    position lags it less than with the velocity feedforward alone, and a zero feedforward changes nothing."""
+    def lag(with_ff: bool) -> float:
+        ctl, plant = PositionController(gains), PointMass()
+        ctl.reset(0.0)
+        worst = 0.0
+        for k in range(int(2.0 / DT)):
+            t = k * DT
+            sp = PositionSetpoint(0.125 * t * t, 0.0, 1.0, 0.0, 0.25 * t, 0.0, 0.0, 0.25 if with_ff else 0.0, 0.0)
+            plant.step(ctl.step(plant.n, plant.e, plant.vn, plant.ve, plant.psi, sp, DT))
+            worst = max(worst, 0.125 * t * t - plant.n)
+        return worst
+
+    assert lag(True) < 0.5 * lag(False), (lag(True), lag(False))
+    a, b = PositionController(gains), PositionController(gains)
+    a.reset(0.0)
+    b.reset(0.0)
+    ra = a.step(0.1, 0.0, 0.0, 0.0, 0.0, PositionSetpoint(0.0, 0.0, 1.0, 0.0), DT)
+    rb = b.step(0.1, 0.0, 0.0, 0.0, 0.0, PositionSetpoint(0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), DT)
+    assert ra == rb

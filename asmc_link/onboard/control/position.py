@@ -6,9 +6,10 @@ Per tick, with dt the control period:
 
 Position mode (`step`), P on position -> velocity setpoint, limited to the speed limit (norm, direction kept):
     v_sp = sat_Vmax( kp_pos (p_sp - p) + v_ff )                                   |v_sp| <= max_speed_m_s
+    (an acceleration feedforward a_ff, a mission leg's profile, is added to a_sp below, before its limit)
 Velocity mode (`step_velocity`): v_sp given (offboard velocity), limited the same way.
 PI on velocity -> acceleration setpoint (world, horizontal), limited to the acceleration limit:
-    e_v = v_sp - v,   a_sp = sat_Amax( kp_vel e_v + i ),   Amax = min(max_accel_m_s2, g tan(max_tilt_rad))
+    e_v = v_sp - v,   a_sp = sat_Amax( kp_vel e_v + i + a_ff ),   Amax = min(max_accel_m_s2, g tan(max_tilt_rad))
     i <- i + ki_vel e_v dt  only if a_sp is not saturated, or if e_v points back into the limit
          (e_v . a_sp < 0): conditional integration, the anti-windup; and |i| <= Amax.
 Acceleration -> roll/pitch at yaw psi, the exact ZYX inversion when the thrust holds the altitude
@@ -79,6 +80,8 @@ class PositionSetpoint(NamedTuple):
     vn_ff_m_s: float = 0.0
     ve_ff_m_s: float = 0.0
     vz_up_ff_m_s: float = 0.0
+    an_ff_m_s2: float = 0.0  # acceleration feedforward (a mission leg's profile), added before the limit
+    ae_ff_m_s2: float = 0.0
 
 
 class VelocitySetpoint(NamedTuple):
@@ -133,7 +136,7 @@ class PositionController:
         vn_sp = kp * (sp.north_m - north_m) + sp.vn_ff_m_s
         ve_sp = kp * (sp.east_m - east_m) + sp.ve_ff_m_s
         return self._velocity_loop(vn_sp, ve_sp, vn_m_s, ve_m_s, psi_rad, sp.altitude_m, sp.vz_up_ff_m_s,
-                                   sp.yaw_rad, dt_s)
+                                   sp.yaw_rad, dt_s, sp.an_ff_m_s2, sp.ae_ff_m_s2)
 
     def step_velocity(self, vn_m_s: float, ve_m_s: float, psi_rad: float, sp: VelocitySetpoint,
                       dt_s: float) -> Reference:
@@ -152,7 +155,7 @@ class PositionController:
         self._last = (v[0], v[1], v[2], v[3], v[4], v[5])
 
     def _velocity_loop(self, vn_sp: float, ve_sp: float, vn: float, ve: float, psi: float, alt: float,
-                       vz_ff: float, yaw_sp: float, dt: float) -> Reference:
+                       vz_ff: float, yaw_sp: float, dt: float, an_ff: float = 0.0, ae_ff: float = 0.0) -> Reference:
         gn = self.gains
         vmax = gn.max_speed_m_s
         s2 = vn_sp * vn_sp + ve_sp * ve_sp
@@ -166,6 +169,9 @@ class PositionController:
         kv = gn.kp_vel_1_s
         an = kv * en + self.i_n
         ae = kv * ee + self.i_e
+        if an_ff or ae_ff:  # (only then: a hold's arithmetic stays exactly as it was)
+            an += an_ff
+            ae += ae_ff
         amax = self.a_max
         a2 = an * an + ae * ae
         accel_limited = a2 > amax * amax
