@@ -106,7 +106,8 @@ class Commander:
     def mission_start(self) -> Decision:
         s = self.settings
         reason = self.ap.deny_mission_start()
-        # ---- uploaded mission (navigator.py): needs an absolute position; its items were fenced at upload ----
+        # ---- uploaded mission (navigator.py): needs an absolute position; its items are fenced at upload and ----
+        # ---- again here (deny_mission_start: the fence may have changed) ----
         if self.ap.mission_items:
             if reason is None and not self.ap.position_ok:
                 reason = "uploaded mission needs an absolute position (motion capture)"
@@ -177,8 +178,8 @@ class Commander:
                 return Decision(DENIED, f"offboard: {reason}")
             ap.offboard()
             return OK
-        if mode == FlightMode.POSITION and not ap.position_ok:
-            return Decision(DENIED, "position: no absolute position (motion capture)")
+        if mode == FlightMode.POSITION and not ap.local_position_ok:  # (PX4: flow's local position will do)
+            return Decision(DENIED, "position: no valid position (motion capture or optical flow)")
         if mode in (FlightMode.HOLD, FlightMode.POSITION, FlightMode.ALTITUDE):
             if on_ground:
                 ap.select_mode(mode)  # (PX4: selected on the ground, flown after the takeoff)
