@@ -11,6 +11,10 @@ Statistics (over the flights that completed; a crashed flight has no meaningful 
   numeric parameter;
 - the worst flights per controller (by the campaign's rank metric, failures first) with the `asmc-gcs fly`
   command that replays each;
+- for a sweep campaign (spec.py ``sweep``, one factor at a time), per factor and level and controller: the
+  success rate and the mean of SWEEP_METRICS over the completed flights, the range of levels around the nominal
+  over which every flight completed ("holds"), and a figure per factor (success and each metric against the
+  level, a line per controller: where each controller breaks);
 - for a `tune` directory, each Optuna study in the file: trials, the best J and its gains, and Optuna's figures
   (optimisation history, parameter importances; gcs/campaign/tune.py tune_figures), drawn again from the study.
 Written to DIR/report/report.md, report.json and the PNGs.
@@ -32,6 +36,7 @@ from gcs.campaign.flight import METRIC_COLUMNS
 from gcs.campaign.store import FIELDS, db_path, open_existing
 
 REPORT_METRICS = ("z_rmse", "z_iae", "attitude_rmse", "attitude_iae", "phi_ce", "theta_ce", "psi_ce", "z_ce")
+SWEEP_METRICS = ("z_rmse", "attitude_rmse")
 
 
 class ReportError(ValueError):
@@ -116,6 +121,115 @@ def _fmt(v: float | None) -> str:
     return "-" if v is None else f"{v:.4g}"
 
 
+def holds(levels: list[float], success: list[float]) -> tuple[float, float] | None:
+    """The widest run of levels around the nominal 1 over which every flight completed (success 1), as
+    (lowest, highest); None if the nominal itself failed."""
+    i0 = levels.index(1.0)
+    if success[i0] < 1.0:
+        return None
+    lo = hi = i0
+    while lo > 0 and success[lo - 1] >= 1.0:
+        lo -= 1
+    while hi < len(levels) - 1 and success[hi + 1] >= 1.0:
+        hi += 1
+    return levels[lo], levels[hi]
+
+
+def analyse_sweep(rows: list[dict], spec: Any, metrics: tuple[str, ...] = SWEEP_METRICS) -> list[dict[str, Any]]:
+    """Per factor of ``spec.sweep`` (a CampaignSpec): for each level (ascending) and controller the flights, the
+    success rate and the mean of each metric over the completed flights (None if none completed), and the range
+    of levels each controller holds. Rows are matched to points by their draw (the nominal point is draw 0)."""
+    controllers = sorted({r["controller"] for r in rows})
+    draw_of: dict[tuple[str, float], int] = {(p.factor, p.level): p.draw for p in spec.sweep_points()}
+    out = []
+    for f in spec.sweep:
+        levels = sorted(f.levels)
+        per: dict[str, dict[str, Any]] = {}
+        for c in controllers:
+            succ: list[float] = []
+            means: dict[str, list[float | None]] = {m: [] for m in metrics}
+            n_flights = []
+            for lv in levels:
+                d = 0 if lv == 1.0 else draw_of[(f.name, lv)]
+                mine = [r for r in rows if r["controller"] == c and r["draw"] == d]
+                good = [r for r in mine if r["outcome"] == "complete"]
+                n_flights.append(len(mine))
+                succ.append(len(good) / len(mine) if mine else 0.0)
+                for m in metrics:
+                    x = [r["metrics"][m] for r in good if r["metrics"].get(m) is not None]
+                    means[m].append(float(np.mean(x)) if x else None)
+            per[c] = {"flights": n_flights, "success_rate": succ, "mean": means, "holds": holds(levels, succ)}
+        out.append({"factor": f.name, "keys": list(f.keys), "levels": levels, "controllers": per})
+    return out
+
+
+def sweep_markdown(sweep: list[dict[str, Any]]) -> list[str]:
+    """The sweep's tables: per factor a row per level, a cell per controller (success, then the metrics)."""
+    if not sweep:
+        return []
+    ms = list(next(iter(sweep[0]["controllers"].values()))["mean"]) if sweep[0]["controllers"] else []
+    lines = ["", "## Robustness sweep (one factor at a time)", "",
+             f"Each cell: success rate over the level's flights, then the mean {' / '.join(ms)} of the completed "
+             "ones; a level multiplies the factor's keys in the scenario. \"holds\": the levels around 1 over which "
+             "every flight completed."]
+    for f in sweep:
+        cs = list(f["controllers"])
+        lines += ["", f"### {f['factor']} ({', '.join(f['keys'])})", "",
+                  "| level | " + " | ".join(cs) + " |", "|---" * (1 + len(cs)) + "|"]
+        for i, lv in enumerate(f["levels"]):
+            cells = []
+            for c in cs:
+                d = f["controllers"][c]
+                vals = " / ".join(_fmt(d["mean"][m][i]) for m in ms)
+                cells.append(f"{d['success_rate'][i]:.0%} {vals}")
+            lines.append(f"| {lv:g} | " + " | ".join(cells) + " |")
+        hold = []
+        for c in cs:
+            h = f["controllers"][c]["holds"]
+            hold.append("nominal fails" if h is None else f"{h[0]:g}-{h[1]:g}")
+        lines.append("| holds | " + " | ".join(hold) + " |")
+    return lines
+
+
+def draw_sweep_figures(sweep: list[dict[str, Any]], out: Path) -> list[str]:
+    """One figure per factor: success rate and each metric against the level, a line per controller (a metric's
+    point is missing where no flight of that level completed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    for f in sweep:
+        cs = list(f["controllers"])
+        ms = list(f["controllers"][cs[0]]["mean"]) if cs else []
+        fig, axes = plt.subplots(1, 1 + len(ms), figsize=(4.2 * (1 + len(ms)), 3.4))
+        lv = f["levels"]
+        for c in cs:
+            d = f["controllers"][c]
+            axes[0].plot(lv, [100 * s for s in d["success_rate"]], marker="o", label=c)
+            for ax, m in zip(axes[1:], ms, strict=True):
+                ys = [np.nan if v is None else v for v in d["mean"][m]]
+                ax.plot(lv, ys, marker="o", label=c)
+        axes[0].set_ylabel("success (%)")
+        axes[0].set_ylim(-5, 105)
+        for ax, m in zip(axes[1:], ms, strict=True):
+            ax.set_ylabel(f"{m} (mean of completed)")
+            ax.set_yscale("log")
+        for ax in axes:
+            ax.set_xlabel(f"{f['factor']} level (x scenario value)")
+            ax.axvline(1.0, color="0.8", lw=0.8, zorder=0)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
+        fig.suptitle(f"{f['factor']}: where each controller breaks", fontsize=10)
+        fig.tight_layout()
+        fn = out / f"sweep_{f['factor']}.png"
+        fig.savefig(fn, dpi=90)
+        plt.close(fig)
+        files.append(str(fn))
+    return files
+
+
 def markdown(rep: dict[str, Any]) -> str:
     metrics = rep.get("metrics", REPORT_METRICS)
     lines = [f"# Campaign report ({rep['flights']} flights)", "",
@@ -138,6 +252,7 @@ def markdown(rep: dict[str, Any]) -> str:
     for p in rep["paired"]:
         lines.append(f"| {p['a']} | {p['b']} | {p['metric']} | {p['n']} | {_fmt(p['mean_diff'])} | "
                      f"{_fmt(p['t_p'])} | {_fmt(p['wilcoxon_p'])} |")
+    lines += sweep_markdown(rep.get("sweep", []))
     lines += ["", "## Worst flights", ""]
     for c, ws in rep["worst"].items():
         for w in ws:
@@ -155,8 +270,10 @@ def markdown(rep: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def draw_figures(rows: list[dict], out: Path, metrics: tuple[str, ...] = REPORT_METRICS) -> list[str]:
-    """Box plot per metric across controllers; each metric against each numeric sampled parameter."""
+def draw_figures(rows: list[dict], out: Path, metrics: tuple[str, ...] = REPORT_METRICS,
+                 per_parameter: bool = True) -> list[str]:
+    """Box plot per metric across controllers; each metric against each numeric sampled parameter (unless
+    ``per_parameter`` is False: a sweep draws its own figures per factor instead)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -179,7 +296,7 @@ def draw_figures(rows: list[dict], out: Path, metrics: tuple[str, ...] = REPORT_
         plt.close(fig)
         files.append(str(f))
     params = sorted({k for r in ok for k, v in r["sampled"].items()
-                     if isinstance(v, (int, float)) and not isinstance(v, bool)})
+                     if isinstance(v, (int, float)) and not isinstance(v, bool)}) if per_parameter else []
     for p in params:
         for m in ("z_rmse", "attitude_rmse"):
             fig, ax = plt.subplots(figsize=(5, 3.5))
@@ -212,11 +329,15 @@ def write_report(campaign_dir: Path, worst_n: int = 5, figures: bool = True, ech
         store.close()
     rank_metric = "attitude.rmse"
     spec_path = meta.get("spec_path")
+    spec = None
     if spec_path and Path(spec_path).exists() and meta.get("kind", "campaign") == "campaign":
         try:
             import yaml  # type: ignore[import-untyped]
 
-            rank_metric = (yaml.safe_load(Path(spec_path).read_text()) or {}).get("rank_metric", rank_metric)
+            raw = yaml.safe_load(Path(spec_path).read_text()) or {}
+            rank_metric = raw.get("rank_metric", rank_metric)
+            if isinstance(raw, dict) and "sweep" in raw:
+                spec = sweep_spec(spec_path, meta.get("spec_hash"))
         except (OSError, ValueError):
             pass
     known = set(METRIC_COLUMNS)
@@ -231,8 +352,12 @@ def write_report(campaign_dir: Path, worst_n: int = 5, figures: bool = True, ech
     rep["campaign"] = meta
     out = Path(campaign_dir) / "report"
     out.mkdir(exist_ok=True)
+    if spec is not None and rows:
+        rep["sweep"] = analyse_sweep(rows, spec)
     if figures and rows:
-        rep["figures"] = draw_figures(rows, out, tuple(metrics))
+        rep["figures"] = draw_figures(rows, out, tuple(metrics), per_parameter=spec is None)
+        if spec is not None:
+            rep["figures"] += draw_sweep_figures(rep["sweep"], out)
     if meta.get("kind") == "tune":
         rep["tune"] = tune_studies(db_path(campaign_dir), out if figures else None)
     (out / "report.json").write_text(json.dumps(rep, indent=1, default=float) + "\n")
@@ -242,6 +367,21 @@ def write_report(campaign_dir: Path, worst_n: int = 5, figures: bool = True, ech
         print(md, file=sys.stdout)
         print(f"report written to {out}", file=sys.stderr)
     return rep
+
+
+def sweep_spec(spec_path: str, spec_hash: str | None) -> Any:
+    """The sweep campaign's spec, read again from its file; refused (ReportError) if the file no longer is the
+    campaign the database holds (the points are matched to rows by draw index)."""
+    from gcs.campaign.spec import SpecError, load_spec
+
+    try:
+        spec = load_spec(spec_path)
+    except SpecError as e:
+        raise ReportError(f"the sweep's campaign file no longer loads: {e}") from None
+    if spec.spec_hash != spec_hash:
+        raise ReportError(f"{spec_path} has changed since the campaign ran (spec {spec.spec_hash}, the database's "
+                          f"{spec_hash}): its sweep points cannot be matched to the flights")
+    return spec
 
 
 def tune_studies(db: Path, out: Path | None) -> list[dict[str, Any]]:

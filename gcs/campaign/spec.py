@@ -20,10 +20,20 @@ A campaign file (YAML)::
       sensors.imu.gyro_noise_density_rad_s_rthz: {loguniform: [5.0e-5, 5.0e-4]}
       vehicle.profile: {choice: [paper, mambo]}
       disturbance.channels.z.amplitude: {grid: [0.0, 0.5]}      # crossed with every draw
+    sweep:                        # one factor at a time, instead of draws and params (see below)
+      mass: {keys: [uncertainty.mass_scale], levels: [0.5, 1.0, 2.0]}
+      noise: {keys: [sensors.imu.gyro_noise_density_rad_s_rthz, sensors.sonar.noise_m], levels: [0, 1, 4]}
 
 Flights = scenarios x controllers x seeds x draws x grid points. The sampled values depend only on the campaign
 seed and the draw index (never on the controller), so every controller flies the same seeds and the same
 draws: the pairing the report's paired tests rely on holds by construction.
+
+A ``sweep`` varies one factor at a time around the scenario: a factor's level L sets each of its keys to L x the
+key's value in the scenario's configuration (with the campaign's ``gains`` and ``set``), every other key as the
+scenario has it. Each factor's levels must include 1 (the nominal point, which every factor shares and which is
+flown once, as draw 0); the other points follow as draws 1, 2, ... in the file's order. A sweep replaces
+``params`` and ``draws`` (the two would cross into a grid, which one-at-a-time is not). Flights = scenarios x
+controllers x seeds x sweep points.
 """
 
 from __future__ import annotations
@@ -43,7 +53,7 @@ from asmc_link.common.config import CONTROLLER_TYPES, ConfigError, load_config
 
 KINDS = ("uniform", "normal", "loguniform", "choice", "grid")
 TOP_KEYS = {"name", "scenarios", "controllers", "seeds", "draws", "campaign_seed", "duration_s", "keep_worst",
-            "rank_metric", "set", "params", "tune", "gains"}
+            "rank_metric", "set", "params", "tune", "gains", "sweep"}
 RUNNERS = ("processes", "in-process")
 
 
@@ -79,6 +89,25 @@ class Param:
         if self.kind == "normal":
             return [float(self.args[0])]
         return [float(self.args[0]), float(self.args[1])]
+
+
+@dataclass(frozen=True)
+class Factor:
+    """One factor of a one-at-a-time sweep: its level L sets every key in ``keys`` to L x the scenario's value."""
+
+    name: str
+    keys: tuple[str, ...]
+    levels: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One point of a sweep (a draw): ``factor`` at ``level``, or the nominal point (factor "nominal", level 1)
+    shared by every factor."""
+
+    draw: int
+    factor: str
+    level: float
 
 
 @dataclass(frozen=True)
@@ -143,14 +172,39 @@ class CampaignSpec:
     sets: tuple[str, ...]
     params: tuple[Param, ...]
     tune: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)
+    sweep: tuple[Factor, ...] = ()
 
     @property
     def spec_hash(self) -> str:
         """Identifies the campaign (not its file name): a database belongs to exactly one."""
-        blob = json.dumps([self.scenarios, self.controllers, self.seeds, self.draws, self.campaign_seed,
-                           self.duration_s, self.sets, [(p.key, p.kind, p.args) for p in self.params]],
-                          default=str)
+        parts: list[Any] = [self.scenarios, self.controllers, self.seeds, self.draws, self.campaign_seed,
+                            self.duration_s, self.sets, [(p.key, p.kind, p.args) for p in self.params]]
+        if self.sweep:  # appended only when present: the hashes of existing campaign databases stay valid
+            parts.append([(f.name, f.keys, f.levels) for f in self.sweep])
+        blob = json.dumps(parts, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def sweep_points(self) -> list[SweepPoint]:
+        """The sweep's points in draw order: the shared nominal point first, then each factor's other levels in
+        the file's order (empty without a sweep)."""
+        if not self.sweep:
+            return []
+        pts = [SweepPoint(0, "nominal", 1.0)]
+        for f in self.sweep:
+            pts += [SweepPoint(len(pts) + i, f.name, lv) for i, lv in enumerate(x for x in f.levels if x != 1.0)]
+        return pts
+
+    def sweep_values(self, scenario: str) -> list[tuple[tuple[str, Any], ...]]:
+        """The values each sweep point sets on ``scenario`` (in draw order; the nominal point sets nothing)."""
+        base = load_config(scenario, overrides=[f"controller.type={self.controllers[0]}", *self.sets])
+        by_name = {f.name: f for f in self.sweep}
+        out: list[tuple[tuple[str, Any], ...]] = []
+        for p in self.sweep_points():
+            if p.factor == "nominal":
+                out.append(())
+                continue
+            out.append(tuple((k, p.level * float(_lookup(base, k))) for k in by_name[p.factor].keys))
+        return out
 
     def draw_values(self) -> list[tuple[tuple[str, Any], ...]]:
         """The sampled values of every draw x grid point, in order; from one Generator seeded by the campaign
@@ -166,11 +220,71 @@ class CampaignSpec:
         """Every flight, in a fixed order (scenario, draw, seed, controller): controllers of a pair adjacent."""
         out = []
         for sc in self.scenarios:
-            for i, vals in enumerate(self.draw_values()):
+            values = self.sweep_values(sc) if self.sweep else self.draw_values()
+            for i, vals in enumerate(values):
                 for seed in self.seeds:
                     for c in self.controllers:
                         out.append(Flight(sc, c, seed, i, vals, self.sets, self.duration_s, runner))
         return out
+
+
+def _lookup(cfg: dict, key: str) -> Any:
+    """The value at a dotted key of a resolved configuration (KeyError if a level is missing)."""
+    node: Any = cfg
+    for part in key.split("."):
+        node = node[part]
+    return node
+
+
+def _sweep(src: str, body: Any, scenarios: tuple[str, ...], sets: tuple[str, ...],
+           controller: str) -> tuple[Factor, ...]:
+    """The ``sweep:`` mapping as factors, each key checked against every scenario's configuration: it must hold
+    a finite, non-zero number there (a level scales it; 0 x L is 0 at every level)."""
+    if not isinstance(body, dict) or not body:
+        raise SpecError(f"{src}: sweep: expected a mapping FACTOR: {{keys: [...], levels: [...]}}, got {body!r}")
+    bases = []
+    for sc in scenarios:
+        try:
+            bases.append((sc, load_config(sc, overrides=[f"controller.type={controller}", *sets])))
+        except ConfigError as e:
+            raise _config_error(src, e) from None
+    out = []
+    seen_keys: dict[str, str] = {}
+    for name, f in body.items():
+        where = f"{src}: sweep.{name}"
+        if name == "nominal":
+            raise SpecError(f"{where}: 'nominal' is the name of the shared point at level 1; choose another name")
+        if not isinstance(f, dict) or set(f) != {"keys", "levels"}:
+            raise SpecError(f"{where}: expected {{keys: [KEY, ...], levels: [L, ...]}}, got {f!r}")
+        keys = _list_of_str(where, "keys", f["keys"])
+        lv = f["levels"]
+        if not isinstance(lv, list) or len(lv) < 2 or not all(_num(x) for x in lv):
+            raise SpecError(f"{where}: levels: expected a list of at least two finite numbers, got {lv!r}")
+        levels = tuple(float(x) for x in lv)
+        if len(set(levels)) != len(levels):
+            raise SpecError(f"{where}: levels: {lv!r} repeats a level (the same flights twice)")
+        if 1.0 not in levels:
+            raise SpecError(f"{where}: levels: {lv!r} has no 1: expected the nominal level 1 among them (the "
+                            "point every factor shares)")
+        if any(x < 0 for x in levels):
+            raise SpecError(f"{where}: levels: {lv!r}: expected levels >= 0 (a level multiplies the "
+                            "scenario's value)")
+        for k in keys:
+            if k in seen_keys:
+                raise SpecError(f"{where}: key {k} is also in factor {seen_keys[k]!r}: a key belongs to one "
+                                "factor (one factor at a time)")
+            seen_keys[k] = str(name)
+            for sc, cfg in bases:
+                try:
+                    v = _lookup(cfg, k)
+                except (KeyError, TypeError):
+                    raise SpecError(f"{where}: unknown key {k} in scenario {sc}; expected a configuration key "
+                                    "holding a number") from None
+                if not _num(v) or float(v) == 0.0:
+                    raise SpecError(f"{where}: {k} is {v!r} in scenario {sc}: expected a finite non-zero number "
+                                    "(a level multiplies it)")
+        out.append(Factor(str(name), keys, levels))
+    return tuple(out)
 
 
 def format_value(v: Any) -> str:
@@ -350,8 +464,14 @@ def load_spec(path: str | Path) -> CampaignSpec:
     tune = data.get("tune") or {}
     if not isinstance(tune, dict):
         raise SpecError(f"{src}: tune: expected a mapping")
+    sweep: tuple[Factor, ...] = ()
+    if "sweep" in data:
+        if params or draws != 1:
+            raise SpecError(f"{src}: sweep: cannot be combined with params or draws > 1 (one factor at a time "
+                            "has no random draws); remove one")
+        sweep = _sweep(src, data["sweep"], scenarios, sets, controllers[0])
     spec = CampaignSpec(str(data.get("name") or p.stem), src, scenarios, controllers, seeds, draws, cseed,
-                        float(dur) if dur is not None else None, keep, rank, sets, params, tune)
+                        float(dur) if dur is not None else None, keep, rank, sets, params, tune, sweep)
     validate_configs(spec)
     return spec
 
