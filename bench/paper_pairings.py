@@ -29,9 +29,12 @@ import numpy as np
 
 from gcs.campaign.flight import fly_flight
 from gcs.campaign.spec import Flight
+from gcs.session.compare import PAIRINGS as ASMC_PAIRINGS
 
-PAIRINGS = (("asmc", "tanh"), ("asmc", "hard"), ("asmc", "paper"), ("asmc", "delivered"), ("smc", "tanh"),
-            ("smc", "hard"))
+# The ASMC under each pairing `asmc-gcs compare --pairings` flies (one list, gcs/session/compare.py), and the SMC
+# under two of them. compare flies the real processes and prints the RMSE/IAE/effort table; this bench flies them
+# in-process and adds what compare does not measure: the settled altitude offsets, delta1_z and hover-push.
+PAIRINGS = tuple(("asmc", name) for name, _ in ASMC_PAIRINGS) + (("smc", "tanh"), ("smc", "hard"))
 CH = ("z", "phi", "theta", "psi")
 SETTLE_S = 2.0
 PRE_S = 5.0

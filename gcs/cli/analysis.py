@@ -32,6 +32,9 @@ def add_compare(sub) -> None:
                    help=f"controllers to fly (default: those of {','.join(DEFAULT_CONTROLLERS)} the registry "
                         "knows; naming an unknown one is an error)")
     p.add_argument("--ablations", action="store_true", help="fly the ASMC ablation variants instead")
+    p.add_argument("--pairings", action="store_true",
+                   help="fly the ASMC under each saturation pairing instead (controller.saturation: tanh, hard, "
+                        "paper, delivered), side by side, ratios to tanh")
     p.add_argument("--seeds", type=parse_seeds, default=[1, 2, 3], metavar="N,M,...", help="seeds (default 1,2,3)")
     p.add_argument("--vehicle", help="vehicle profile (paper, mambo)")
     p.add_argument("--duration", type=positive, help="simulated seconds per flight (default: the scenario's)")
@@ -61,7 +64,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         console.width = max(console.width, 132)
     try:
         study = compare.plan(args.scenario, args.seeds, controllers=args.controllers, ablations=args.ablations,
-                             overrides=args.overrides, config_file=args.config, vehicle=args.vehicle,
+                             pairings=args.pairings, overrides=args.overrides, config_file=args.config,
+                             vehicle=args.vehicle,
                              duration=args.duration)
     except compare.CompareError as e:
         raise CommandError(str(e), status=e.status) from None

@@ -1,11 +1,13 @@
-"""`asmc-gcs compare`: fly several controllers (or ASMC ablation variants) on the same scenario and seeds.
+"""`asmc-gcs compare`: fly several controllers (or ASMC ablation variants, or the ASMC under each saturation
+pairing) on the same scenario and seeds.
 
 Every flight is a real session (``gcs.session.fly.fly_session``: simulator and controller processes over MAVLink),
 with its own free loopback ports so that two can fly at once (``jobs``, at most 2 by default on a 2-core
 machine). All flights of a study share the scenario, vehicle profile, uncertainty, disturbances and, per seed,
 the noise; only the controller (or the variant's ``--set`` list) differs.
 
-The study directory ``<output-dir>/<time>-compare-<scenario>/`` (``-ablation-`` for ablations) holds:
+The study directory ``<output-dir>/<time>-compare-<scenario>/`` (``-ablation-`` for ablations, ``-pairings-``
+for the saturation pairings) holds:
 
 - ``<label>-seed<N>/``: one run directory per flight (docs/architecture.md, section 6, with its own plots/);
 - ``metrics.json``: per label per seed the run's ``tracking.full`` metrics, and per label the mean and the
@@ -45,6 +47,16 @@ DEFAULT_CONTROLLERS = ("asmc", "smc", "fts", "pid")
 # Our controller name -> its column in the paper's Table 4 (fts: the [13] Labbadi-Cherkaoui FTSMC baseline).
 PAPER_KEY = {"asmc": "asmc", "smc": "smc", "fts": "ref13"}
 MAX_JOBS = 2
+# The saturation pairings of `controller.saturation` (asmc_link/onboard/control/saturation.py, issue 12 item 2),
+# side by side for the ASMC (`compare --pairings`): what the plant receives and what drives the auxiliary system.
+# The baseline is the default, tanh. bench/paper_pairings.py flies the same list in-process and adds the settled
+# altitude offsets and delta1_z that this table does not have.
+PAIRINGS: tuple[tuple[str, str], ...] = (
+    ("tanh", "the default: the mixer receives g(u) of eq. (8), Delta u = u - g(u) (model and plant agree)"),
+    ("hard", "eq. (7) on both sides: the mixer receives clip(u), Delta u = u - clip(u) (0 inside the limit)"),
+    ("paper", "as printed: the plant hard-saturated (eq. 7), g(u) only the controller's model, Delta u = u - g(u)"),
+    ("delivered", "the mixer receives clip(u), Delta u = u - the channels of the rotor speeds it commanded"),
+)
 
 
 class CompareError(Exception):
@@ -109,7 +121,7 @@ class Flight:
 
 @dataclass
 class Study:
-    kind: str  # compare | ablation
+    kind: str  # compare | ablation | pairings
     scenario: str
     labels: list[str]
     baseline: str
@@ -146,7 +158,7 @@ def _base_overrides(vehicle: str | None, duration: float | None) -> list[str]:
 
 def plan(scenario: str, seeds: Sequence[int], controllers: Sequence[str] | None = None, ablations: bool = False,
          overrides: Sequence[str] = (), config_file: str | None = None, vehicle: str | None = None,
-         duration: float | None = None) -> Study:
+         duration: float | None = None, pairings: bool = False) -> Study:
     """Every flight's resolved configuration, or CompareError before anything flies."""
     if not seeds:
         raise CompareError("no seeds given", status=2)
@@ -157,7 +169,23 @@ def plan(scenario: str, seeds: Sequence[int], controllers: Sequence[str] | None 
     known = known_controllers()
     notes: list[str] = []
     variants: dict[str, dict] = {}
-    if ablations:
+    if ablations and pairings:
+        raise CompareError("--ablations and --pairings are two different studies: choose one", status=2)
+    if pairings:
+        if controllers:
+            raise CompareError("--pairings flies the ASMC under each saturation pairing: leave out --controllers",
+                               status=2)
+        if base_cfg["controller"]["type"] != "asmc":
+            raise CompareError(f"--pairings needs controller.type asmc, got {base_cfg['controller']['type']!r}",
+                               status=2)
+        if any(o.startswith("controller.saturation=") for o in user):
+            raise CompareError("--pairings sets controller.saturation itself: leave it out of --set", status=2)
+        for name, desc in PAIRINGS:
+            variants[name] = {"controller": "asmc", "overrides": [f"controller.saturation={name}"],
+                              "description": desc}
+        kind = "pairings"
+        baseline = PAIRINGS[0][0]
+    elif ablations:
         if controllers:
             raise CompareError("--ablations flies ASMC variants: leave out --controllers", status=2)
         if base_cfg["controller"]["type"] != "asmc":
@@ -427,8 +455,9 @@ def channel_cells(data: dict, ch: str, k: str) -> list[str]:
 
 def write_table(data: dict, path: Path) -> None:
     base = data["baseline"]
-    lines = [f"# {'Controller comparison' if data['kind'] == 'compare' else 'ASMC ablations'}: "
-             f"scenario {data['scenario']}", ""]
+    title = {"compare": "Controller comparison", "ablation": "ASMC ablations",
+             "pairings": "ASMC saturation pairings"}.get(data["kind"], data["kind"])
+    lines = [f"# {title}: scenario {data['scenario']}", ""]
     dist = data["disturbance"]["channels"]
     lines += [
         f"- vehicle profile **{data['vehicle_profile']}**; uncertainty (plant / nominal): "

@@ -172,6 +172,38 @@ def test_ablations_reject_controllers():
     assert proc.returncode == 2 and "--ablations" in proc.stderr
 
 
+def test_pairings_side_by_side(tmp_path):
+    """`compare --pairings`: the ASMC under each saturation pairing through the real processes, one table, ratios
+    to the default tanh; the pairing reaches the flight's configuration and changes what the plant receives."""
+    proc = gcs("compare", "--pairings", "--scenario", "hover-short", "--duration", "3", "--seeds", "1",
+               "--output-dir", str(tmp_path), "--no-plots", "--json")
+    assert proc.returncode == 0, proc.stderr
+    d = Path(last_json(proc)["dir"])
+    data = json.loads((d / "metrics.json").read_text())
+    assert data["kind"] == "pairings" and data["baseline"] == "tanh"
+    assert data["labels"] == [name for name, _ in compare.PAIRINGS] == ["tanh", "hard", "paper", "delivered"]
+    assert all(data["runs"][lab]["1"]["status"] == 0 for lab in data["labels"])
+    for lab in data["labels"]:
+        assert yaml.safe_load((d / f"{lab}-seed1" / "config.yaml").read_text())["controller"]["saturation"] == lab
+    table = (d / "table.md").read_text()
+    assert table.startswith("# ASMC saturation pairings") and "paper (Table 4)" not in table
+    for lab in data["labels"]:
+        assert f"| {lab} |" in table
+    # at hover u_z is ~0.5 u_max: tanh delivers g(u) < u, the clipping pairings deliver u itself
+    csa = {lab: data["summary"][lab]["z"]["csa"]["mean"] for lab in data["labels"]}
+    assert csa["hard"] != csa["tanh"] and csa["paper"] != csa["tanh"]
+
+
+@pytest.mark.parametrize("args, needle", [(("--pairings", "--controllers", "asmc"), "--pairings"),
+                                          (("--pairings", "--ablations"), "choose one"),
+                                          (("--pairings", "--set", "controller.saturation=hard"), "--set"),
+                                          (("--pairings", "--set", "controller.type=smc"), "controller.type asmc")])
+def test_pairings_refused_before_flying(tmp_path, args, needle):
+    proc = gcs("compare", *args, "--output-dir", str(tmp_path / "out"))
+    assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "out").exists()
+
+
 def test_aggregate_mean_std():
     runs = [{"z": {"rmse": 1.0}, "attitude": {"iae": 2.0}}, {"z": {"rmse": 3.0}, "attitude": {"iae": None}}]
     agg = compare.aggregate(runs)
