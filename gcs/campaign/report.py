@@ -121,16 +121,21 @@ def _fmt(v: float | None) -> str:
     return "-" if v is None else f"{v:.4g}"
 
 
-def holds(levels: list[float], success: list[float]) -> tuple[float, float] | None:
-    """The widest run of levels around the nominal 1 over which every flight completed (success 1), as
-    (lowest, highest); None if the nominal itself failed."""
+def holds(levels: list[float], success: list[float | None]) -> tuple[float, float] | None:
+    """The widest run of levels around the nominal 1 over which every flight completed (success 1; None, a level
+    not flown yet, ends the run too), as (lowest, highest); None if the nominal itself failed or is not flown."""
+
+    def ok(i: int) -> bool:
+        v = success[i]
+        return v is not None and v >= 1.0
+
     i0 = levels.index(1.0)
-    if success[i0] < 1.0:
+    if not ok(i0):
         return None
     lo = hi = i0
-    while lo > 0 and success[lo - 1] >= 1.0:
+    while lo > 0 and ok(lo - 1):
         lo -= 1
-    while hi < len(levels) - 1 and success[hi + 1] >= 1.0:
+    while hi < len(levels) - 1 and ok(hi + 1):
         hi += 1
     return levels[lo], levels[hi]
 
@@ -146,7 +151,7 @@ def analyse_sweep(rows: list[dict], spec: Any, metrics: tuple[str, ...] = SWEEP_
         levels = sorted(f.levels)
         per: dict[str, dict[str, Any]] = {}
         for c in controllers:
-            succ: list[float] = []
+            succ: list[float | None] = []
             means: dict[str, list[float | None]] = {m: [] for m in metrics}
             n_flights = []
             for lv in levels:
@@ -154,7 +159,7 @@ def analyse_sweep(rows: list[dict], spec: Any, metrics: tuple[str, ...] = SWEEP_
                 mine = [r for r in rows if r["controller"] == c and r["draw"] == d]
                 good = [r for r in mine if r["outcome"] == "complete"]
                 n_flights.append(len(mine))
-                succ.append(len(good) / len(mine) if mine else 0.0)
+                succ.append(len(good) / len(mine) if mine else None)
                 for m in metrics:
                     x = [r["metrics"][m] for r in good if r["metrics"].get(m) is not None]
                     means[m].append(float(np.mean(x)) if x else None)
@@ -171,7 +176,7 @@ def sweep_markdown(sweep: list[dict[str, Any]]) -> list[str]:
     lines = ["", "## Robustness sweep (one factor at a time)", "",
              f"Each cell: success rate over the level's flights, then the mean {' / '.join(ms)} of the completed "
              "ones; a level multiplies the factor's keys in the scenario. \"holds\": the levels around 1 over which "
-             "every flight completed."]
+             "every flight completed (-: not even the nominal)."]
     for f in sweep:
         cs = list(f["controllers"])
         lines += ["", f"### {f['factor']} ({', '.join(f['keys'])})", "",
@@ -180,13 +185,16 @@ def sweep_markdown(sweep: list[dict[str, Any]]) -> list[str]:
             cells = []
             for c in cs:
                 d = f["controllers"][c]
+                if d["success_rate"][i] is None:
+                    cells.append("not flown")
+                    continue
                 vals = " / ".join(_fmt(d["mean"][m][i]) for m in ms)
                 cells.append(f"{d['success_rate'][i]:.0%} {vals}")
             lines.append(f"| {lv:g} | " + " | ".join(cells) + " |")
         hold = []
         for c in cs:
             h = f["controllers"][c]["holds"]
-            hold.append("nominal fails" if h is None else f"{h[0]:g}-{h[1]:g}")
+            hold.append("-" if h is None else f"{h[0]:g}-{h[1]:g}")
         lines.append("| holds | " + " | ".join(hold) + " |")
     return lines
 
@@ -207,7 +215,7 @@ def draw_sweep_figures(sweep: list[dict[str, Any]], out: Path) -> list[str]:
         lv = f["levels"]
         for c in cs:
             d = f["controllers"][c]
-            axes[0].plot(lv, [100 * s for s in d["success_rate"]], marker="o", label=c)
+            axes[0].plot(lv, [np.nan if s is None else 100 * s for s in d["success_rate"]], marker="o", label=c)
             for ax, m in zip(axes[1:], ms, strict=True):
                 ys = [np.nan if v is None else v for v in d["mean"][m]]
                 ax.plot(lv, ys, marker="o", label=c)
@@ -215,7 +223,6 @@ def draw_sweep_figures(sweep: list[dict[str, Any]], out: Path) -> list[str]:
         axes[0].set_ylim(-5, 105)
         for ax, m in zip(axes[1:], ms, strict=True):
             ax.set_ylabel(f"{m} (mean of completed)")
-            ax.set_yscale("log")
         for ax in axes:
             ax.set_xlabel(f"{f['factor']} level (x scenario value)")
             ax.axvline(1.0, color="0.8", lw=0.8, zorder=0)

@@ -91,6 +91,7 @@ def test_holds_is_the_run_of_complete_levels_around_nominal():
     assert holds([0.0, 1.0, 4.0], [1.0, 1.0, 1.0]) == (0.0, 4.0)
     assert holds([0.5, 1.0, 2.0], [1.0, 0.5, 1.0]) is None  # the nominal itself fails
     assert holds([1.0, 2.0, 3.0], [1.0, 0.0, 1.0]) == (1.0, 1.0)  # a gap ends the run
+    assert holds([0.5, 1.0, 2.0], [None, 1.0, 1.0]) == (1.0, 2.0)  # a level not flown (yet) ends it too
 
 
 def test_analyse_sweep_per_level_and_controller(tmp_path):
@@ -102,6 +103,7 @@ def test_analyse_sweep_per_level_and_controller(tmp_path):
 
     rows = [row(c, d, s, "complete", 0.01 * (d + 1)) for c in ("asmc", "smc") for d in range(6) for s in (1, 2)]
     rows = [r for r in rows if not (r["controller"] == "smc" and r["draw"] == 2)]
+    rows = [r for r in rows if not (r["controller"] == "asmc" and r["draw"] == 3)]  # inertia 2: not flown yet
     rows += [row("smc", 2, 1, "crashed", 9.0), row("smc", 2, 2, "complete", 0.5)]  # mass 2: one of two crashed
     sweep = analyse_sweep(rows, spec)
     mass = next(f for f in sweep if f["factor"] == "mass")
@@ -115,3 +117,6 @@ def test_analyse_sweep_per_level_and_controller(tmp_path):
     md = "\n".join(sweep_markdown(sweep))
     assert "### mass (uncertainty.mass_scale)" in md and "| 2 | 100% 0.03 / 0.3 | 50% 0.5 / 5 |" in md
     assert "| holds | 0.5-2 | 0.5-1 |" in md
+    inertia = next(f for f in sweep if f["factor"] == "inertia")["controllers"]["asmc"]
+    assert inertia["success_rate"] == [1.0, None] and inertia["holds"] == (1.0, 1.0)
+    assert "| 2 | not flown | 100% 0.04 / 0.4 |" in md
