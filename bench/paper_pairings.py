@@ -40,10 +40,12 @@ SETTLE_S = 2.0
 PRE_S = 5.0
 
 
-def fly(scenario: str, controller: str, seed: int, sets: tuple[str, ...], root: Path) -> tuple[dict, dict]:
-    """One in-process campaign flight: (its database row, its telemetry columns as arrays)."""
+def fly(scenario: str, controller: str, seed: int, sets: tuple[str, ...], root: Path,
+        require_complete: bool = True) -> tuple[dict, dict]:
+    """One in-process campaign flight: (its database row, its telemetry columns as arrays); exits unless it
+    completed (``require_complete``)."""
     row = fly_flight(Flight(scenario, controller, seed, 0, (), sets, None, "in-process"), str(root))
-    if row["outcome"] != "complete":
+    if require_complete and row["outcome"] != "complete":
         raise SystemExit(f"paper_pairings: {row['flight_key']} ended {row['outcome']}: {row['reason']}")
     data = np.genfromtxt(Path(row["run_dir"]) / "telemetry.csv", delimiter=",", names=True, dtype=float)
     return row, {n: np.asarray(data[n]) for n in data.dtype.names}
