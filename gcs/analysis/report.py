@@ -21,7 +21,7 @@ import yaml  # type: ignore[import-untyped]
 
 from asmc_link.common.protocol import FlightState
 
-COMPARE_MANIFEST = "metrics.json"  # a compare directory's metrics.json has kind 'compare' or 'ablation'
+COMPARE_MANIFEST = "metrics.json"  # a compare directory's metrics.json has kind compare, ablation or pairings
 
 
 class ReportError(Exception):
@@ -137,7 +137,7 @@ def is_compare_dir(path: str | Path) -> bool:
     if not m.is_file() or (Path(path) / "telemetry.csv").exists():
         return False
     try:
-        return json.loads(m.read_text()).get("kind") in ("compare", "ablation")
+        return json.loads(m.read_text()).get("kind") in ("compare", "ablation", "pairings")
     except (OSError, ValueError, AttributeError):
         return False
 

@@ -176,7 +176,7 @@ def test_pairings_side_by_side(tmp_path):
     """`compare --pairings`: the ASMC under each saturation pairing through the real processes, one table, ratios
     to the default tanh; the pairing reaches the flight's configuration and changes what the plant receives."""
     proc = gcs("compare", "--pairings", "--scenario", "hover-short", "--duration", "3", "--seeds", "1",
-               "--output-dir", str(tmp_path), "--no-plots", "--json")
+               "--output-dir", str(tmp_path), "--no-run-plots", "--json")
     assert proc.returncode == 0, proc.stderr
     d = Path(last_json(proc)["dir"])
     data = json.loads((d / "metrics.json").read_text())
@@ -192,6 +192,7 @@ def test_pairings_side_by_side(tmp_path):
     # at hover u_z is ~0.5 u_max: tanh delivers g(u) < u, the clipping pairings deliver u itself
     csa = {lab: data["summary"][lab]["z"]["csa"]["mean"] for lab in data["labels"]}
     assert csa["hard"] != csa["tanh"] and csa["paper"] != csa["tanh"]
+    assert (d / "plots" / "metrics_bars.png").stat().st_size > 0  # the overlays know a pairings directory
 
 
 @pytest.mark.parametrize("args, needle", [(("--pairings", "--controllers", "asmc"), "--pairings"),
