@@ -8,7 +8,9 @@ scale, over the last 2 s of each altitude segment after the first (bench/paper_p
 the settled offset true z - reference, the mean adaptive gain Pi_z and surface s_z, kappa_z Pi_z (where the
 adaptive law of eq. (34) stops: |s| = kappa Pi) and the error that leaves, kappa_z Pi_z / lambda_z. A lighter
 plant responds more to the nominal-model command: a constant lumped disturbance that Pi_z has to balance, so
-Pi_z settles higher and the offset kappa Pi / lambda with it. In-process campaign flights, 60 s each.
+Pi_z settles higher and the offset kappa Pi / lambda with it. ``ablations``: at the first mass scale, the same
+flight without the auxiliary system and with the z gain fixed (pi_bar 1e-9): outcome and altitude RMSE.
+In-process campaign flights, 60 s each.
 """
 
 from __future__ import annotations
@@ -53,7 +55,16 @@ def main() -> None:
             out.append({"mass_scale": ms, "z_rmse_m": row["metrics"]["z_rmse"],
                         "settled_z_offset_m": offs, "mean_pi_z": pi, "mean_s_z": s,
                         "kappa_pi_z": z["kappa"] * pi, "kappa_pi_over_lambda_m": z["kappa"] * pi / z["lam"]})
-    print(json.dumps({"seed": a.seed, "kappa_z": z["kappa"], "lambda_z": z["lam"], "cases": out}, indent=1))
+        abl = []
+        first = out[0]["mass_scale"]
+        for name, sets in (("no auxiliary system", ("controller.asmc.auxiliary=false",)),
+                           ("z gain fixed", ("controller.asmc.channels.z.pi_bar=1e-9",))):
+            row, _ = fly("paper-study-rig", "asmc", a.seed, (f"uncertainty.mass_scale={first!r}", *sets), Path(d),
+                         require_complete=False)
+            abl.append({"case": name, "mass_scale": first, "outcome": row["outcome"], "reason": row["reason"],
+                        "z_rmse_m": row["metrics"]["z_rmse"]})
+    print(json.dumps({"seed": a.seed, "kappa_z": z["kappa"], "lambda_z": z["lam"], "cases": out,
+                      "ablations": abl}, indent=1))
 
 
 if __name__ == "__main__":
