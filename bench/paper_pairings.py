@@ -29,18 +29,23 @@ import numpy as np
 
 from gcs.campaign.flight import fly_flight
 from gcs.campaign.spec import Flight
+from gcs.session.compare import PAIRINGS as ASMC_PAIRINGS
 
-PAIRINGS = (("asmc", "tanh"), ("asmc", "hard"), ("asmc", "paper"), ("asmc", "delivered"), ("smc", "tanh"),
-            ("smc", "hard"))
+# The ASMC under each pairing `asmc-gcs compare --pairings` flies (one list, gcs/session/compare.py), and the SMC
+# under two of them. compare flies the real processes and prints the RMSE/IAE/effort table; this bench flies them
+# in-process and adds what compare does not measure: the settled altitude offsets, delta1_z and hover-push.
+PAIRINGS = tuple(("asmc", name) for name, _ in ASMC_PAIRINGS) + (("smc", "tanh"), ("smc", "hard"))
 CH = ("z", "phi", "theta", "psi")
 SETTLE_S = 2.0
 PRE_S = 5.0
 
 
-def fly(scenario: str, controller: str, seed: int, sets: tuple[str, ...], root: Path) -> tuple[dict, dict]:
-    """One in-process campaign flight: (its database row, its telemetry columns as arrays)."""
+def fly(scenario: str, controller: str, seed: int, sets: tuple[str, ...], root: Path,
+        require_complete: bool = True) -> tuple[dict, dict]:
+    """One in-process campaign flight: (its database row, its telemetry columns as arrays); exits unless it
+    completed (``require_complete``)."""
     row = fly_flight(Flight(scenario, controller, seed, 0, (), sets, None, "in-process"), str(root))
-    if row["outcome"] != "complete":
+    if require_complete and row["outcome"] != "complete":
         raise SystemExit(f"paper_pairings: {row['flight_key']} ended {row['outcome']}: {row['reason']}")
     data = np.genfromtxt(Path(row["run_dir"]) / "telemetry.csv", delimiter=",", names=True, dtype=float)
     return row, {n: np.asarray(data[n]) for n in data.dtype.names}
