@@ -115,10 +115,14 @@ def cmd_fly(args: argparse.Namespace) -> int:
         bus = True
     hub = None
     if bus:
-        from gcs.session.fly import open_bus, with_endpoint
+        from asmc_link.common.config import instance_ports
+        from gcs.session.fly import names_taken, open_bus, with_endpoint
 
         cfg = with_endpoint(cfg, endpoint)
-        hub, _ = open_bus(endpoint, cfg["zenoh"])  # the GCS end of the bus, for ground stations to join
+        hub, hosting = open_bus(endpoint, cfg["zenoh"])  # the GCS end of the bus, for ground stations to join
+        if not hosting and (clash := names_taken(hub, [instance_ports(cfg)["name"]], endpoint)):
+            hub.close()
+            raise CommandError(clash, status=2)
     try:
         run_dir = make_run_dir(cfg, args.output_dir)
     except OSError as e:

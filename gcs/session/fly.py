@@ -271,6 +271,16 @@ def open_bus(endpoint: str, zenoh_cfg: dict | None = None):
     return GroundStation({**base, "mode": "peer", "listen": [], "connect": [endpoint]}).open(), False
 
 
+def names_taken(gs, names: list[str], endpoint: str) -> str | None:
+    """The one-line reason a session joining someone else's bus cannot fly ``names`` there (a vehicle of that
+    name is already live: two of them would answer every request), or None."""
+    clash = sorted(set(names) & set(gs.live_vehicles(timeout=0.5)))
+    if not clash:
+        return None
+    return (f"{', '.join(clash)} already on the bus at {endpoint} (an `asmc-gcs sim` or another fly?); "
+            f"fly with --zenoh tcp/127.0.0.1:<free port>")
+
+
 # ---------------------------------------------------------------------------------------------------------
 # Real time and several vehicles: the session flown through the bus
 
@@ -326,11 +336,8 @@ def fly_fleet(cfg: dict, n: int, output_dir: str | None, endpoint: str, show_pro
     vs: list[_Vehicle] = []
     subs = []
     try:
-        if not hosting:
-            clash = sorted(set(names) & set(gs.live_vehicles(timeout=0.5)))
-            if clash:
-                raise FleetError(f"{', '.join(clash)} already on the bus at {endpoint} (an `asmc-gcs sim`?); "
-                                 f"fly with --zenoh tcp/127.0.0.1:<free port>")
+        if not hosting and (clash := names_taken(gs, names, endpoint)):
+            raise FleetError(clash)
         fleet = Fleet(cfgs, dirs, logs=True)
         vs = [_Vehicle(s, c, duration) for s, c in zip(fleet.slots, cfgs, strict=True)]
         fleet.start()

@@ -219,6 +219,20 @@ def test_unknown_command_and_vehicle_and_ambiguity_exit_nonzero_with_the_reason(
 
 # ---- a flight through the CLI ---------------------------------------------------------------------------
 
+@pytest.mark.parametrize("mode", ["--lockstep", "--realtime"])
+def test_fly_onto_a_bus_where_its_vehicle_already_flies_is_refused_before_it_starts(pair, tmp_path, mode):
+    """A second session joining a bus that already has a mambo1 would put two repliers behind every request
+    ("2 repliers disagree" mid-flight): refused in one line, exit non-zero, no run directory, and the
+    vehicle already there unharmed."""
+    proc = pair.cli("fly", mode, "--bus", "--duration", "1", "--output-dir", str(tmp_path / "out"), "--no-progress")
+    assert proc.returncode != 0
+    line = [ln for ln in proc.stderr.splitlines() if ln.strip()][-1]
+    assert "mambo1 already on the bus" in line and "--zenoh" in line, proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert not list((tmp_path / "out").glob("*/sim.bin")), "a flight started"
+    assert pair.vehicles[0].latest("heartbeat") is not None
+
+
 def test_fly_mambo1_through_the_cli_while_mambo2_stays_put(pair):
     v, other = pair[0], pair[1]
     seen_other: list = []  # everything mambo2 says while mambo1 flies
