@@ -10,6 +10,10 @@ Outcome classes (first that applies):
   (the controller's geofence breach; its landing is flown in FAILSAFE state);
 - ``failsafe``: the state column of telemetry.csv shows FAILSAFE (6) at any row;
 - ``complete``: none of these.
+
+An in-process flight stops at its crash (`crash_reason`, the same criteria checked on the truth every step), so a
+wide tuning space does not fly out 60 s of tumbling; its logs, telemetry and metrics (the same keys) cover the
+flight up to the crash, and outcome.json says ``ended_by: crash: <reason>``.
 """
 
 from __future__ import annotations
@@ -123,6 +127,17 @@ def adaptation_mechanism(tel: dict[str, np.ndarray] | None, cfg: dict) -> float 
     return 1.0
 
 
+def crash_reason(roll_rad: float, pitch_rad: float, altitude_m: float, mission_s: float | None) -> str | None:
+    """The crash criteria of `classify` on one step of truth (``mission_s``: seconds since the MISSION state
+    began, None before it): a one-line reason, or None while the vehicle is under control."""
+    tilt = max(abs(roll_rad), abs(pitch_rad))
+    if tilt >= CRASH_TILT_RAD:
+        return f"tilt {tilt:.2f} rad >= {CRASH_TILT_RAD}"
+    if mission_s is not None and mission_s >= TOUCH_AFTER_S and altitude_m <= TOUCH_ALT_M:
+        return "touched the ground in the mission"
+    return None
+
+
 def classify(result: dict, cfg: dict, run_dir: Path, timed_out: bool,
              tel: dict[str, np.ndarray] | None = None) -> tuple[str, str | None]:
     """The outcome class and a one-line reason (module docstring); ``tel`` the joined telemetry, if read."""
@@ -133,6 +148,8 @@ def classify(result: dict, cfg: dict, run_dir: Path, timed_out: bool,
     tr = result["metrics"]["tracking"]["full"]
     if not all(math.isfinite(tr[c]["rmse"]) for c in ("z", "attitude")):
         return "crashed", "metrics not finite"
+    if result.get("crash"):  # an in-process flight stopped at its crash
+        return "crashed", result["crash"]
     if tel is not None:
         tilt = np.maximum(np.abs(tel["true_phi_rad"]), np.abs(tel["true_theta_rad"]))
         if np.nanmax(tilt) >= CRASH_TILT_RAD:
@@ -198,6 +215,9 @@ def fly_in_process_logged(cfg: dict, run_dir: Path) -> dict:
     ob = BinLogWriter(run_dir / "onboard.bin", LOG_COLUMNS, 1000)
     tr = BinLogWriter(run_dir / "sim.bin", TRUTH_COLUMNS, 1000)
     result: dict[str, Any] = {"status": 0, "run_dir": str(run_dir)}
+    mission = FlightState.MISSION
+    mission_t0: float | None = None
+    plant = sim.plant
     try:
         tr.write_row(sim.truth_row((0.0, 0.0, 0.0, 0.0)))
         for _ in range(n):
@@ -207,7 +227,14 @@ def fly_in_process_logged(cfg: dict, run_dir: Path) -> dict:
             pending.append((motors, ap.armed))
             controls, armed = pending.pop(0)
             tr.write_row(sim.truth_row(sim.step(controls, armed)))
-        result["complete"] = True
+            if mission_t0 is None and ap.state == mission:
+                mission_t0 = sim.t_s
+            roll, pitch, _ = plant.euler()
+            crash = crash_reason(roll, pitch, plant.altitude_m, None if mission_t0 is None else sim.t_s - mission_t0)
+            if crash is not None:  # the rest would be tumbling: stop here (module docstring)
+                result.update(crash=crash, ended_by=f"crash: {crash}")
+                break
+        result["complete"] = "crash" not in result
     except Exception as e:  # noqa: BLE001 - a numerical blow-up is a crashed flight, not a dead worker
         result.update(status=1, error=f"in-process flight failed: {type(e).__name__}: {e}")
     finally:
