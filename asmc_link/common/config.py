@@ -138,7 +138,9 @@ def _dotted(path: Sequence[Any]) -> str:
 # YAML: safe loader with YAML 1.2 floats and bools (1e-4 is a number, "no" is a string)
 
 
-class _Loader(yaml.SafeLoader):
+# libyaml's parser when PyYAML has it (parsing defaults.yaml: ~10x faster, a tenth of a second off every
+# process's start-up); the constructor and the resolvers below are the same Python ones either way.
+class _Loader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
     pass
 
 
@@ -170,6 +172,8 @@ def _yaml_load(text: str, source: str) -> Any:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}: " if mark is not None else ""
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        if "maximum nesting depth" in problem:  # libyaml's limit: the same message as the Python parser's below
+            raise ConfigError(source, "", "invalid YAML: nested too deeply") from None
         raise ConfigError(source, "", f"invalid YAML: {where}{problem}") from None
     except RecursionError:  # 100 000 nested brackets: the parser recurses per level
         raise ConfigError(source, "", "invalid YAML: nested too deeply") from None

@@ -1,0 +1,84 @@
+"""Start-up cost: the wall time of `asmc-gcs fly --duration 1` (start-up, a 1 s lockstep flight, joining the logs,
+metrics: nearly all of it is start-up and tear-down), and of each process's imports and configuration load
+(`python -c`: the simulator, the controller, the bridge, the ground station's `fly`). Prints JSON.
+Run: python bench/bench_startup.py [--repeats 5] [--against REV]
+
+With ``--against REV`` the same commands run from REV's tree in the same rounds, alternating, so machine noise
+hits both alike; the ratios are REV's medians over this checkout's."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from bench.revision import ROOT, checkout  # noqa: E402
+
+# what each process does before its first step: its imports and loading the default configuration
+PROCESSES = {
+    "simulator": "import sitl.sim, asmc_link.common.config as c; c.load_config('paper-study')",
+    "controller": "import asmc_link.onboard.controller, asmc_link.common.config as c; c.load_config('paper-study')",
+    "bridge": "import asmc_link.bridge.process, asmc_link.common.config as c; c.load_config('paper-study')",
+    "gcs fly": "import gcs.__main__ as m, gcs.session.fly; m.build_parser(); "
+               "import asmc_link.common.config as c; c.load_config('paper-study')",
+}
+
+
+def timed(cmd: list[str], tree: Path) -> float:
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd[1:4])} failed in {tree}: {proc.stderr.strip().splitlines()[-1:]}")
+    return wall
+
+
+def one_round(tree: Path, tmp: Path) -> dict[str, float]:
+    out = {name: timed([sys.executable, "-c", code], tree) for name, code in PROCESSES.items()}
+    out["fly --duration 1"] = timed([sys.executable, "-m", "gcs", "fly", "--duration", "1", "--json",
+                                     "--output-dir", str(tmp)], tree)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--against", metavar="REV", help="also time REV's tree in the same rounds")
+    args = ap.parse_args()
+    if args.repeats < 1:
+        print(f"--repeats: expected >= 1, got {args.repeats}", file=sys.stderr)
+        return 2
+    with contextlib.ExitStack() as stack, tempfile.TemporaryDirectory() as d:
+        other = stack.enter_context(checkout(args.against)) if args.against else None
+        ours: dict[str, list[float]] = {}
+        theirs: dict[str, list[float]] = {}
+        for i in range(args.repeats):
+            for k, v in one_round(ROOT, Path(d) / f"ours{i}").items():
+                ours.setdefault(k, []).append(v)
+            if other is not None:
+                for k, v in one_round(other, Path(d) / f"theirs{i}").items():
+                    theirs.setdefault(k, []).append(v)
+    report: dict = {"benchmark": "startup", "repeats": args.repeats, "cpus": os.cpu_count(),
+                    "pycache": "off" if os.environ.get("PYTHONDONTWRITEBYTECODE") else "on",
+                    "median_wall_s": {k: round(statistics.median(v), 4) for k, v in ours.items()}}
+    if other is not None:
+        report["against"] = args.against
+        report["against_median_wall_s"] = {k: round(statistics.median(v), 4) for k, v in theirs.items()}
+        report["speedup_over_against"] = {k: round(statistics.median(theirs[k]) / statistics.median(v), 3)
+                                          for k, v in ours.items()}
+    report["time"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
