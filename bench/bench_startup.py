@@ -42,10 +42,10 @@ def timed(cmd: list[str], tree: Path) -> float:
     return wall
 
 
-def one_round(tree: Path, tmp: Path) -> dict[str, float]:
-    out = {name: timed([sys.executable, "-c", code], tree) for name, code in PROCESSES.items()}
-    out["fly --duration 1"] = timed([sys.executable, "-m", "gcs", "fly", "--duration", "1", "--json",
-                                     "--output-dir", str(tmp)], tree)
+def commands(tmp: Path) -> dict[str, list[str]]:
+    out = {name: [sys.executable, "-c", code] for name, code in PROCESSES.items()}
+    out["fly --duration 1"] = [sys.executable, "-m", "gcs", "fly", "--duration", "1", "--json", "--output-dir",
+                               str(tmp)]
     return out
 
 
@@ -61,12 +61,11 @@ def main() -> int:
         other = stack.enter_context(checkout(args.against)) if args.against else None
         ours: dict[str, list[float]] = {}
         theirs: dict[str, list[float]] = {}
-        for i in range(args.repeats):
-            for k, v in one_round(ROOT, Path(d) / f"ours{i}").items():
-                ours.setdefault(k, []).append(v)
-            if other is not None:
-                for k, v in one_round(other, Path(d) / f"theirs{i}").items():
-                    theirs.setdefault(k, []).append(v)
+        for i in range(args.repeats):  # each command of both trees back to back, the order alternating
+            for name, cmd in commands(Path(d) / "runs").items():
+                trees = [(ROOT, ours)] if other is None else [(ROOT, ours), (other, theirs)][::1 - 2 * (i % 2)]
+                for tree, into in trees:
+                    into.setdefault(name, []).append(timed(cmd, tree))
     report: dict = {"benchmark": "startup", "repeats": args.repeats, "cpus": os.cpu_count(),
                     "pycache": "off" if os.environ.get("PYTHONDONTWRITEBYTECODE") else "on",
                     "median_wall_s": {k: round(statistics.median(v), 4) for k, v in ours.items()}}

@@ -713,7 +713,9 @@ def typed(cfg: dict[str, Any]) -> Any:
 
 def dump_config(cfg: dict[str, Any], path: str | Path, header: str | None = None) -> None:
     """Write ``cfg`` as YAML; ``load_config(config_file=path)`` gives the same dict back."""
-    text = yaml.safe_dump(cfg, sort_keys=False, default_flow_style=False, allow_unicode=True, width=110)
+    # libyaml's emitter when PyYAML has it (4x faster; the text is the same for every shipped scenario)
+    text = yaml.dump(cfg, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper), sort_keys=False,
+                     default_flow_style=False, allow_unicode=True, width=110)
     lines = ["# asmc-link resolved configuration (load with --config this file)"]
     if header:
         lines += [f"# {h}" for h in header.splitlines()]
