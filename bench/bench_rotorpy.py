@@ -8,7 +8,8 @@ profile's mass, inertia, lever arm, kt, kd, motor time constant and speed limits
 by its own SE3 controller at our control rate along a reference of the same shape (the scenario's altitude and
 yaw steps, held in place horizontally), for the same simulated time; only the simulate call is timed (no
 imports, no set-up: the comparison is conservative for us). Both alternate in the same rounds (medians), so
-machine noise hits both alike. Issue 15's target: ours >= 10x faster per simulated second.
+machine noise hits both alike; the CPU times (ours: the command and its two children, all three processes) are
+printed too, the steadier figure on a shared machine. Issue 15's target: ours >= 10x faster per simulated second.
 
 Frames: our body frame is FRD over NED, RotorPy's FLU over ENU-like z up; the rotor layout of eq. (4)
 (`asmc_link.common.vehicle`: rotors 1, 2 on the left, 2, 3 in front, 1 and 3 turning so that their drag torque
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import resource
 import statistics
 import subprocess
 import sys
@@ -82,8 +84,8 @@ class StepsTrajectory:
                 "yaw_ddot": 0.0}
 
 
-def rotorpy_flight(cfg: dict[str, Any], sim_s: float) -> tuple[float, dict[str, Any]]:
-    """Wall seconds of RotorPy's `simulate` over ``sim_s`` at our control rate, and what it flew."""
+def rotorpy_flight(cfg: dict[str, Any], sim_s: float) -> tuple[float, float, dict[str, Any]]:
+    """Wall and CPU seconds of RotorPy's `simulate` over ``sim_s`` at our control rate, and what it flew."""
     import numpy as np
     from rotorpy.controllers.quadrotor_control import SE3Control
     from rotorpy.estimators.nullestimator import NullEstimator
@@ -109,26 +111,32 @@ def rotorpy_flight(cfg: dict[str, Any], sim_s: float) -> tuple[float, dict[str, 
     imu = Imu(p_BS=np.zeros(3), R_BS=np.eye(3), sampling_rate=rate_hz)
     mocap = MotionCapture(sampling_rate=rate_hz, with_artifacts=False)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     out = simulate(world, state0, vehicle, controller, traj, NoWind(), imu, mocap, NullEstimator(), sim_s,
                    1.0 / rate_hz, 0.25, False, terminate=False)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     t, state, exit_status = out[0], out[1], out[8]
     z_ref = np.array([traj.update(ti)["x"][2] for ti in t])
     z_err = float(np.sqrt(np.mean((np.asarray(state["x"])[:, 2] - z_ref) ** 2)))
-    return wall, {"sim_s": float(t[-1]), "steps": len(t), "exit": str(exit_status.value), "z_rmse_m": z_err}
+    return wall, cpu, {"sim_s": float(t[-1]), "steps": len(t), "exit": str(exit_status.value), "z_rmse_m": z_err}
 
 
-def our_flight(args: argparse.Namespace, tmp: Path) -> tuple[float, dict[str, Any]]:
-    """Wall seconds of the whole `asmc-gcs fly` (a subprocess, as a user runs it)."""
+def our_flight(args: argparse.Namespace, tmp: Path) -> tuple[float, float, dict[str, Any]]:
+    """Wall and CPU seconds of the whole `asmc-gcs fly` (a subprocess, as a user runs it; the CPU time of it and
+    of its controller and simulator, user + system)."""
     cmd = [sys.executable, "-m", "gcs", "fly", "--scenario", args.scenario, "--vehicle", args.vehicle,
            "--output-dir", str(tmp), "--json", *[f"--set={s}" for s in args.overrides]]
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     if proc.returncode != 0:
         raise SystemExit(f"asmc-gcs fly failed (exit {proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
     result = json.loads(proc.stdout)
-    return wall, {"complete": result["complete"], "tlog_frames": result["tlog_frames"]}
+    return wall, cpu, {"complete": result["complete"], "tlog_frames": result["tlog_frames"]}
 
 
 def main() -> int:
@@ -148,24 +156,28 @@ def main() -> int:
         return 0
     cfg = load_config(args.scenario, overrides=[f"vehicle.profile={args.vehicle}", *args.overrides])
     sim_s = float(cfg["run"]["duration_s"] or cfg["scenario"]["duration_s"])
-    ours, theirs = [], []
+    ours, theirs, ours_cpu, theirs_cpu = [], [], [], []
     ours_info: dict[str, Any] = {}
     theirs_info: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as d:
         for i in range(args.repeats):
-            wall, ours_info = our_flight(args, Path(d) / f"ours{i}")
+            wall, cpu, ours_info = our_flight(args, Path(d) / f"ours{i}")
             ours.append(wall)
-            wall, theirs_info = rotorpy_flight(cfg, sim_s)
+            ours_cpu.append(cpu)
+            wall, cpu, theirs_info = rotorpy_flight(cfg, sim_s)
             theirs.append(wall)
+            theirs_cpu.append(cpu)
     ours_med, theirs_med = statistics.median(ours), statistics.median(theirs)
     print(json.dumps({
         "scenario": args.scenario, "vehicle": args.vehicle, "sim_s": sim_s, "repeats": args.repeats,
         "ours": {"what": "the whole asmc-gcs fly (subprocess)", "wall_s": ours, "median_wall_s": ours_med,
-                 "wall_per_sim_s": ours_med / sim_s, "real_time_factor": sim_s / ours_med, **ours_info},
+                 "wall_per_sim_s": ours_med / sim_s, "real_time_factor": sim_s / ours_med,
+                 "cpu_s": ours_cpu, **ours_info},
         "rotorpy": {"what": "rotorpy.simulate.simulate only, SE3Control", "version": _version("rotorpy"),
                     "wall_s": theirs, "median_wall_s": theirs_med, "wall_per_sim_s": theirs_med / sim_s,
-                    "real_time_factor": sim_s / theirs_med, **theirs_info},
+                    "real_time_factor": sim_s / theirs_med, "cpu_s": theirs_cpu, **theirs_info},
         "ratio_per_sim_s": theirs_med / ours_med,
+        "cpu_ratio": statistics.median(theirs_cpu) / statistics.median(ours_cpu),
         "target": ">= 10 (ours faster per simulated second)",
     }, indent=2))
     return 0
