@@ -138,7 +138,9 @@ def _dotted(path: Sequence[Any]) -> str:
 # YAML: safe loader with YAML 1.2 floats and bools (1e-4 is a number, "no" is a string)
 
 
-class _Loader(yaml.SafeLoader):
+# libyaml's parser when PyYAML has it (parsing defaults.yaml: ~10x faster, a tenth of a second off every
+# process's start-up); the constructor and the resolvers below are the same Python ones either way.
+class _Loader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
     pass
 
 
@@ -170,6 +172,8 @@ def _yaml_load(text: str, source: str) -> Any:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}: " if mark is not None else ""
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        if "maximum nesting depth" in problem:  # libyaml's limit: the same message as the Python parser's below
+            raise ConfigError(source, "", "invalid YAML: nested too deeply") from None
         raise ConfigError(source, "", f"invalid YAML: {where}{problem}") from None
     except RecursionError:  # 100 000 nested brackets: the parser recurses per level
         raise ConfigError(source, "", "invalid YAML: nested too deeply") from None
@@ -709,7 +713,9 @@ def typed(cfg: dict[str, Any]) -> Any:
 
 def dump_config(cfg: dict[str, Any], path: str | Path, header: str | None = None) -> None:
     """Write ``cfg`` as YAML; ``load_config(config_file=path)`` gives the same dict back."""
-    text = yaml.safe_dump(cfg, sort_keys=False, default_flow_style=False, allow_unicode=True, width=110)
+    # libyaml's emitter when PyYAML has it (4x faster; the text is the same for every shipped scenario)
+    text = yaml.dump(cfg, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper), sort_keys=False,
+                     default_flow_style=False, allow_unicode=True, width=110)
     lines = ["# asmc-link resolved configuration (load with --config this file)"]
     if header:
         lines += [f"# {h}" for h in header.splitlines()]
