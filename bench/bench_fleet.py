@@ -35,6 +35,7 @@ from gcs.session.processes import parse_stats  # noqa: E402
 from gcs.testkit import start_fleet  # noqa: E402
 
 MISS_LIMIT_PCT = 1.0
+TARGET_N = 16  # issue 15: sixteen vehicles in real time
 RATE_HZ = 200.0
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -147,8 +148,8 @@ def main(argv: list[str] | None = None) -> int:
             break
         best = n
     print(json.dumps({"bench": "fleet", "cpus": os.cpu_count(), "rate_hz": RATE_HZ, "miss_limit_pct": MISS_LIMIT_PCT,
-                      "hover_s": args.seconds, "max_vehicles_real_time": best, "target": 8,
-                      "meets_target": best >= 8, "trials": trials}))
+                      "hover_s": args.seconds, "max_vehicles_real_time": best, "target": TARGET_N,
+                      "meets_target": best >= TARGET_N, "trials": trials}))
     return 0
 
 
