@@ -76,7 +76,8 @@ def test_mavsdk_takeoff_and_land_with_mocap_on_ground_truth(mavsdk_vehicle):
     action.takeoff()
     assert until(tel.in_air, 5)
     assert until(lambda: tel.landed_state() == LandedState.IN_AIR, 20), "takeoff never complete"
-    assert abs(tel.position().relative_altitude_m - 1.2) < 0.05, tel.position()
+    # takeoff completes once the estimate is within 5 cm; MAVSDK's last GLOBAL_POSITION_INT may be from just before
+    assert until(lambda: abs(tel.position().relative_altitude_m - 1.2) < 0.05, 3), tel.position()
     p = tel.position()
     assert p.latitude_deg == pytest.approx(47.397742, abs=2e-6)  # the home point, held with mocap (~0.2 m)
     assert p.longitude_deg == pytest.approx(8.545594, abs=3e-6)
