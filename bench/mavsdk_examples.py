@@ -15,8 +15,9 @@ Judged outcome (``outcome``):
 - ``pass``: the example exited 0 within ``--timeout``, and an example that takes off was seen in the air;
   goto: it reached its target (within 1.5 m horizontally and vertically of 47.397606, 8.543060, home + 20 m),
   which ends it (it loops for ever by design); manual_control: it printed "-- Starting manual control" and the
-  vehicle stayed armed and in the air for ``--manual-s`` seconds of the random stick inputs after it, which
-  ends it (it loops for ever by design).
+  vehicle stayed armed and in the air for ``--manual-s`` seconds of the random stick inputs after it and went at
+  least 0.3 m from where they took over (a vehicle ignoring them hovers in place), which ends it (it loops for
+  ever by design).
 - ``fail``: a non-zero exit (the last lines say why), or 0 without the flight it asks for.
 - ``timeout``: still running at ``--timeout`` (killed).
 
@@ -51,7 +52,7 @@ GOTO_TARGET = (47.397606, 8.543060, 20.0)  # lat, lon, metres above home (goto.p
 GOTO_TOL_M = 1.5
 EARTH_R_M = 6371000.0
 INSIDE_ENV = "ASMC_EXAMPLES_NETNS"
-MANUAL_MOVE_M = 1.0  # manual_control: how far the sticks must move the vehicle (a vehicle ignoring them hovers)
+MANUAL_MOVE_M = 0.3  # manual_control: how far the sticks must move the vehicle (ignoring them, it holds within ~3 cm)
 
 
 def moved_m(a: dict[str, Any] | None, b: dict[str, Any]) -> float:
@@ -209,6 +210,7 @@ def run_one(name: str, path: Path, python: str, args: argparse.Namespace, log_ro
             manual_since: float | None = None
             failed_at: float | None = None
             manual_from: dict[str, Any] | None = None
+            manual_max = 0.0  # the farthest the vehicle went from manual_from under the sticks
             while True:
                 try:
                     rc = proc.wait(timeout=0.2)
@@ -248,8 +250,10 @@ def run_one(name: str, path: Path, python: str, args: argparse.Namespace, log_ro
                         break
                     if started and manual_from is None and s["lat_deg"] is not None:
                         manual_from = s
+                    # the farthest from where the sticks took over (random sticks: where it ends is a random walk)
+                    manual_max = max(manual_max, moved_m(manual_from, s))
                     if manual_since is not None and now - manual_since >= args.manual_s:
-                        moved = moved_m(manual_from, s)
+                        moved = manual_max
                         if moved >= MANUAL_MOVE_M:
                             judged = "pass"
                             note = (f"armed and in the air for {args.manual_s:g} s of manual inputs, moved "
