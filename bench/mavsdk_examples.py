@@ -301,7 +301,7 @@ def main() -> int:
     ap.add_argument("--only", default=",".join(EXAMPLES), help="comma-separated example names (default: all nine)")
     ap.add_argument("--scenario", default="px4-examples", help="scenario for asmc-gcs sim (default px4-examples)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="passed to asmc-gcs sim")
-    ap.add_argument("--timeout", type=float, default=360.0, help="seconds per example (default 360: mission takes ~235)")
+    ap.add_argument("--timeout", type=float, default=360.0, help="seconds per example (default 360; mission: ~235)")
     ap.add_argument("--manual-s", type=float, default=20.0, help="manual_control: seconds in the air to pass")
     ap.add_argument("--lines", type=int, default=8, help="last lines of each example kept (default 8)")
     ap.add_argument("--log-dir", type=Path, default=None, help="keep outputs and sim logs here (default: a temp dir)")
