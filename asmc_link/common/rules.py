@@ -293,7 +293,7 @@ def _asmc_gain_rules() -> Iterator[Rule]:
                    "1/s", f["lam"], 50.0)
         yield Rule(k + "boundary_layer", "number",
                    "tanh(s / boundary_layer) divides by it; below 0.01 it is sign(s), which chatters at 200 Hz "
-                   f"(PAPER_NOTES 4; {_MEASURED}); wider than 10 no switching action is left",
+                   f"(docs/paper.md section 7; {_MEASURED}); wider than 10 no switching action is left",
                    "width of the tanh switching", "{rate}", _BL_MIN, 10.0)
 
 
