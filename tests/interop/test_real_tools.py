@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import Vehicle, free_udp_port, until
+from conftest import Vehicle, free_udp_port, mavsdk_vehicle, until
 from pymavlink import mavutil
 
 from asmc_link.common.config import load_config
@@ -29,20 +29,11 @@ N_PARAMS = 32 + len(SETTINGS_PARAMS)  # the ASMC gains (4 channels x 8) and the 
 # ---- real tools ----------------------------------------------------------------------------------------------
 
 def test_real_mavsdk_connects_arms_takes_off_and_lands(tmp_path):
-    mavsdk = pytest.importorskip("mavsdk")
+    pytest.importorskip("mavsdk")
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.telemetry import Telemetry
 
-    gport = free_udp_port()
-    sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
-    v = None
-    try:
-        sdk.add_any_connection(f"udpin://127.0.0.1:{gport}")
-        v = Vehicle(tmp_path, gport)
-        system = sdk.first_autopilot(30.0)
-        assert system is not None, "MAVSDK found no autopilot"
-
-        assert until(system.is_connected)
+    with mavsdk_vehicle(tmp_path) as (system, _v):
         tel, action = Telemetry(system), Action(system)
         assert until(lambda: tel.position().relative_altitude_m is not None and not math.isnan(
             tel.position().relative_altitude_m))
@@ -84,10 +75,6 @@ def test_real_mavsdk_connects_arms_takes_off_and_lands(tmp_path):
         action.land()
         assert until(lambda: not tel.armed(), 20), "no disarm after landing"
         assert not tel.in_air()
-    finally:
-        sdk.destroy()
-        if v is not None:
-            v.stop()
 
 
 def test_real_mavproxy_lists_and_sets_params_and_arms(tmp_path):
