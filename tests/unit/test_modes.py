@@ -483,17 +483,23 @@ def _att(roll, pitch, yaw, thrust, mask=0b00000111, roll_rate=0.0):
                                                     roll_rate, 0.0, 0.0, thrust))
 
 
-def _stream_att(f, sp, msg, seconds, hz=20.0):
+def _stream(f, send, seconds, hz):
+    """``send()`` at ``hz`` while the rig flies; truth (n, e, alt, vn, ve, vup, roll, pitch, yaw) per step."""
     from asmc_link.common.geometry import euler_from_any_quat
 
     out = []
     for _ in range(int(seconds * hz)):
-        sp.on_attitude_target(msg)
+        send()
         for _ in range(int(f.sim.rate_hz / hz)):
             f.run(1.0 / f.sim.rate_hz)
             s = f.sim.plant.state
-            out.append((-s[2], -s[5], *euler_from_any_quat(list(s[6:10]))))  # altitude, climb rate, roll, pitch, yaw
+            out.append((s[0], s[1], -s[2], s[3], s[4], -s[5], *euler_from_any_quat(list(s[6:10]))))
     return out
+
+
+def _stream_att(f, sp, msg, seconds, hz=20.0):
+    """SET_ATTITUDE_TARGET at ``hz``; truth (altitude, climb rate, roll, pitch, yaw) per step."""
+    return [row[2:3] + row[5:] for row in _stream(f, lambda: sp.on_attitude_target(msg), seconds, hz)]
 
 
 def test_offboard_attitude_and_thrust_from_the_ground_fly_the_collective_and_track_the_attitude():
@@ -539,16 +545,7 @@ def _mc(x, y, z, r, target=1):
 
 def _sticks(f, sp, msg, seconds, hz=10.0):
     """MANUAL_CONTROL at `hz` (MAVSDK's example: 10 Hz); truth (n, e, alt, vn, ve, vup, roll, pitch, yaw) per step."""
-    from asmc_link.common.geometry import euler_from_any_quat
-
-    out = []
-    for _ in range(int(seconds * hz)):
-        sp.on_manual_control(msg)
-        for _ in range(int(f.sim.rate_hz / hz)):
-            f.run(1.0 / f.sim.rate_hz)
-            s = f.sim.plant.state
-            out.append((s[0], s[1], -s[2], s[3], s[4], -s[5], *euler_from_any_quat(list(s[6:10]))))
-    return out
+    return _stream(f, lambda: sp.on_manual_control(msg), seconds, hz)
 
 
 def test_manual_control_in_position_mode_flies_body_frame_velocity_climb_and_yaw_rate_and_its_loss_holds():
