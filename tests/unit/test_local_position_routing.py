@@ -26,9 +26,15 @@ def _rig(*overrides: str):
     return f, wire, onboard, order, st
 
 
-def _ids(frames: list[bytes]) -> list[tuple[int, int]]:
-    """(sequence, message id) of MAVLink 2 frames."""
-    return [(b[4], int.from_bytes(b[7:10], "little")) for b in frames]
+def _ids(datagrams: list[bytes]) -> list[tuple[int, int]]:
+    """(sequence, message id) of the unsigned MAVLink 2 frames in datagrams (a tick's frames share one)."""
+    out = []
+    for d in datagrams:
+        i = 0
+        while i < len(d):
+            out.append((d[i + 4], int.from_bytes(d[i + 7:i + 10], "little")))
+            i += 12 + d[i + 1]  # header 10, payload, CRC 2
+    return out
 
 
 def _emit(f: Flight, st: Streams, seconds: float) -> None:

@@ -394,6 +394,26 @@ def attitude_target(mav: Any, t_us: int, target: Target) -> Any:
 
 
 # ---- the schedule ------------------------------------------------------------------------------------------
+MAX_DATAGRAM_BYTES = 1400  # under a 1500-byte Ethernet MTU with IP and UDP headers: no fragments on a real network
+
+
+def datagrams(frames: list[bytes], limit: int = MAX_DATAGRAM_BYTES) -> list[bytes]:
+    """Frames sent together, in order, as few datagrams of at most ``limit`` bytes, split between frames (a
+    frame longer than the limit goes alone). Every MAVLink parser reads a datagram as a byte stream."""
+    out: list[bytes] = []
+    cur: list[bytes] = []
+    size = 0
+    for f in frames:
+        if cur and size + len(f) > limit:
+            out.append(b"".join(cur))
+            cur, size = [], 0
+        cur.append(f)
+        size += len(f)
+    if cur:
+        out.append(b"".join(cur))
+    return out
+
+
 class Streams:
     """Message intervals and the due times on vehicle time; builds any streamable message on request."""
 
@@ -535,7 +555,10 @@ class Streams:
         """Send every stream due at t_us and schedule its next time. LOCAL_POSITION_NED without a valid horizontal
         position goes to the bridge's link alone (`send_onboard`): PX4 sends it only while its local position is
         valid (xy_valid: with flow too), and MAVSDK's is_local_position_ok follows it; the bridge needs it always.
-        The frames keep their order (their sequence numbers)."""
+        The frames keep their order (their sequence numbers) and leave together, as few datagrams per link as
+        fit (`datagrams`), as ArduPilot's UDP links send whole frames packed into each packet (AP_HAL's
+        mavlink_packetise): one sendto per link per tick instead of one per frame, x1.09 on the lockstep study
+        (bench/bench_lockstep.py --against the revision before)."""
         bufs: list[bytes] = []
         onboard_from = onboard_to = -1  # bufs[onboard_from:onboard_to] go to the bridge alone
         nxt = None
@@ -556,13 +579,17 @@ class Streams:
             nxt = due if nxt is None or due < nxt else nxt
         self.next_us = nxt if nxt is not None else t_us + 1_000_000
         if onboard_to < 0:
-            for b in bufs:
-                self.port.send(b)
+            for d in datagrams(bufs):
+                self.port.send(d)
             return
-        send, onboard = self.port.send, self.send_onboard
+        onboard = self.send_onboard
         assert onboard is not None
-        for i, b in enumerate(bufs):
-            (onboard if onboard_from <= i < onboard_to else send)(b)
+        for d in datagrams(bufs[:onboard_from]):
+            self.port.send(d)
+        for d in datagrams(bufs[onboard_from:onboard_to]):
+            onboard(d)
+        for d in datagrams(bufs[onboard_to:]):
+            self.port.send(d)
 
     # ---- MAV_CMD_SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE ---------------------------
     def frames_per_s(self, skip: int | None = None) -> float:
