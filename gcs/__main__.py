@@ -26,9 +26,21 @@ def version() -> str:
         return "unknown"
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: looked up only when asked (the distribution's metadata costs 30 ms of every command)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):  # noqa: A002
+        super().__init__(option_strings, dest, nargs=0, default=default,
+                         help=help or "show the installed version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"asmc-gcs {version()}")  # on stdout, as argparse's own version action
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="asmc-gcs", description=__doc__)
-    ap.add_argument("--version", action="version", version=f"asmc-gcs {version()}")
+    ap.add_argument("--version", action=_VersionAction)
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
     commands.add_fly(sub)
     commands_analysis.add_compare(sub)

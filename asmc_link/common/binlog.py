@@ -20,9 +20,10 @@ import json
 import struct
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:  # the writer runs in the controller, which needs no numpy (its start-up: issue 15)
+    import numpy as np
 
 MAGIC = b"ASMCLOG1 "
 
@@ -104,6 +105,8 @@ class BinLogWriter:
 
 def _parse(path: str | Path) -> tuple[list[str], np.ndarray, int]:
     """(columns, rows x columns array, bytes of a cut last record that were dropped)."""
+    import numpy as np
+
     data = Path(path).read_bytes()
     nl = data.find(b"\n")
     if not data.startswith(MAGIC) or nl < 0:

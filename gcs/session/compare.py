@@ -37,7 +37,6 @@ from pathlib import Path
 from typing import Any
 
 from asmc_link.common.config import ConfigError, load_config
-from gcs.analysis.metrics import CONTRACT, PAPER_TABLE4_LABELS, paper_table4
 
 CHANNELS = ("z", "phi", "theta", "psi")
 ERROR_KEYS = ("rmse", "iae", "ise")
@@ -160,6 +159,8 @@ def plan(scenario: str, seeds: Sequence[int], controllers: Sequence[str] | None 
          overrides: Sequence[str] = (), config_file: str | None = None, vehicle: str | None = None,
          duration: float | None = None, pairings: bool = False) -> Study:
     """Every flight's resolved configuration, or CompareError before anything flies."""
+    from gcs.analysis.metrics import PAPER_TABLE4_LABELS  # numpy: not at parser build
+
     if not seeds:
         raise CompareError("no seeds given", status=2)
     if len(set(seeds)) != len(seeds):
@@ -345,6 +346,8 @@ def ratios(summary: dict, baseline: str) -> dict[str, dict[str, dict[str, float 
 
 
 def paper_ratios(labels: Sequence[str], baseline: str) -> dict[str, dict[str, dict[str, float]]]:
+    from gcs.analysis.metrics import paper_table4  # numpy: not at parser build
+
     t4 = paper_table4()
     pb = PAPER_KEY.get(baseline)
     out: dict[str, dict[str, dict[str, float]]] = {}
@@ -367,6 +370,8 @@ def _rel(p: Path | None, base: Path) -> str | None:
 
 def collect(study: Study, study_dir: Path, wall_s: float) -> dict[str, Any]:
     """The study's metrics.json content."""
+    from gcs.analysis.metrics import CONTRACT, PAPER_TABLE4_LABELS, paper_table4  # (numpy: see plan)
+
     runs: dict[str, dict[str, Any]] = {label: {} for label in study.labels}
     for f in study.flights:
         m = f.result.get("metrics") or {}
@@ -454,6 +459,8 @@ def channel_cells(data: dict, ch: str, k: str) -> list[str]:
 
 
 def write_table(data: dict, path: Path) -> None:
+    from gcs.analysis.metrics import PAPER_TABLE4_LABELS  # numpy: not at parser build
+
     base = data["baseline"]
     title = {"compare": "Controller comparison", "ablation": "ASMC ablations",
              "pairings": "ASMC saturation pairings"}.get(data["kind"], data["kind"])

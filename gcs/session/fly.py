@@ -98,14 +98,17 @@ def fly_session(cfg: dict, run_dir: Path, show_progress: bool = True, console=No
                     run_dir / "sitl.log", stdout=subprocess.PIPE, vehicle=name)
         children.append(sim)
 
+        sim_ended = threading.Event()  # its stdout closed: it is exiting (so `fly` ends without polling late)
+
         def read_progress():
             for line in sim.proc.stdout:
                 if line.startswith("progress "):
                     progress_t[0] = float(line.split()[1])
+            sim_ended.set()
 
         reader = threading.Thread(target=read_progress, daemon=True)
         reader.start()
-        _watch(children, sim, duration, progress_t, show_progress, console)
+        _watch(children, sim, duration, progress_t, show_progress, console, sim_ended)
         dead = [c for c in children if c.proc.poll() is not None and (c is not sim or c.proc.returncode != 0)]
         if dead:
             result.update(status=1, error=dead[0].exit_line())
@@ -214,8 +217,9 @@ def write_outcome(run_dir: Path, result: dict) -> None:
         pass
 
 
-def _watch(children, sim, duration, progress_t, show_progress, console) -> None:
-    """Until the simulator finishes: progress bar, and stop at once if any child dies."""
+def _watch(children, sim, duration, progress_t, show_progress, console, sim_ended: threading.Event) -> None:
+    """Until the simulator finishes: progress bar, and stop at once if any child dies. ``sim_ended`` wakes it
+    the moment the simulator closes its stdout, instead of up to one 50 ms poll later."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     cols = [TextColumn("flying"), BarColumn(), TextColumn("{task.completed:5.1f}/{task.total:.0f} s sim"),
@@ -230,7 +234,10 @@ def _watch(children, sim, duration, progress_t, show_progress, console) -> None:
             for c in children:
                 if c is not sim and c.proc.poll() is not None:
                     return
-            time.sleep(0.05)
+            if sim_ended.wait(0.05):
+                sim.proc.wait()  # its stdout closes as it exits: the return code follows at once
+                bar.update(task, completed=progress_t[0])
+                return
 
 
 def print_metrics(metrics: dict, console) -> None:
