@@ -644,6 +644,16 @@ def _seg_rx(seg: str) -> re.Pattern[str] | str:
 
 _COMPILED = [(r, [_seg_rx(s) for s in r.key.split(".")]) for r in RULES]
 _CACHE: dict[tuple[str, ...], Rule | None] = {}
+# The first match without scanning the whole table for every key (a configuration has hundreds: every process
+# validates its own at start-up): the first exact rule of each key, and the wildcard rules by path length, in
+# table order. The first match is then the earlier of the exact rule and the first matching wildcard before it.
+_EXACT: dict[tuple[str, ...], int] = {}
+_WILD: dict[int, list[tuple[int, list[Any]]]] = {}
+for _i, (_r, _segs) in enumerate(_COMPILED):
+    if all(isinstance(_s, str) for _s in _segs):
+        _EXACT.setdefault(tuple(_segs), _i)
+    else:
+        _WILD.setdefault(len(_segs), []).append((_i, _segs))
 
 
 def _matches(segs: list[Any], path: tuple[str, ...]) -> bool:
@@ -665,9 +675,21 @@ def rule_for(path: tuple[str, ...] | str) -> Rule | None:
         return _CACHE[key]
     except KeyError:
         pass
-    found = next((r for r, segs in _COMPILED if _matches(segs, key)), None)
+    first = _EXACT.get(key, len(RULES))
+    for i, segs in _WILD.get(len(key), ()):
+        if i > first:
+            break
+        if _matches(segs, key):
+            first = i
+            break
+    found = RULES[first] if first < len(RULES) else None
     _CACHE[key] = found
     return found
+
+
+def _rule_for_by_scan(key: tuple[str, ...]) -> Rule | None:
+    """`rule_for` by the plain scan of the table in order: what the index must agree with (tests/unit)."""
+    return next((r for r, segs in _COMPILED if _matches(segs, key)), None)
 
 
 def leaves(node: Mapping[str, Any], skip: frozenset[tuple[str, ...]] = frozenset(),

@@ -159,3 +159,20 @@ def test_cross_key_rules_still_apply():
         load_config(overrides=["controller.limits.takeoff_altitude_m=4.0"])
     with pytest.raises(ConfigError, match="divides"):
         load_config(overrides=["sensors.flow.rate_hz=60"])
+
+
+def test_the_rule_index_finds_the_same_first_rule_as_scanning_the_table():
+    """rule_for looks keys up in an index (every process validates hundreds at start-up); it must give the rule
+    the plain in-order scan gives: for every key of every shipped scenario, every rule's own key with its
+    wildcards filled in, and keys no rule has."""
+    keys = set()
+    for name in list_scenarios():
+        keys.update(p for p, _ in rules.leaves(load_config(name), frozenset({("zenoh", "config")})))
+    for r in rules.RULES:
+        keys.add(tuple(r.key.replace("*", "x").replace("?", "y").split(".")))
+        keys.add(tuple(r.key.replace("*", "").split(".")))
+    keys |= {("run",), ("run", "nope"), ("controller", "asmc", "channels", "w", "lam"), ()}
+    rules._CACHE.clear()
+    found = {k: rules.rule_for(k) for k in keys}
+    assert sum(v is not None for v in found.values()) > 200
+    assert found == {k: rules._rule_for_by_scan(k) for k in keys}
