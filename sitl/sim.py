@@ -12,10 +12,9 @@ import numpy as np
 
 from asmc_link.common import config as cfgmod
 from asmc_link.common.binlog import BinLogWriter
-from asmc_link.common.fastframe import layout
+from asmc_link.common.fastframe import layout, pack_message
 from asmc_link.common.geometry import ned_to_geodetic
 from asmc_link.common.mavio import mavlink as mavlink_consts
-from asmc_link.common.mavio import pack
 from asmc_link.common.protocol import BARO_BIT, MAG_BITS
 from sitl import battery as batmod
 from sitl import disturbances, mocap, sensor_faults, sensors
@@ -157,11 +156,11 @@ class Simulator:
         m = self.mocap_sample
         if m is not None and self.mocap is not None:
             x, y, z = m.position_ned_m
-            out.append(pack(mav, mav.att_pos_mocap_encode(int(round(m.t_capture_s * 1e6)), list(m.q), x, y, z)))
+            out.append(pack_message(mav, mav.att_pos_mocap_encode(int(round(m.t_capture_s * 1e6)), list(m.q), x, y, z)))
         if s.sonar is not None:
             d, valid = s.sonar
             cm = min(65535, max(0, int(round(d * 100.0)))) if valid else self.sonar_max_cm + 1
-            out.append(pack(mav, mav.distance_sensor_encode(
+            out.append(pack_message(mav, mav.distance_sensor_encode(
                 t_us // 1000, self.sonar_min_cm, self.sonar_max_cm, cm,
                 mavlink_consts.MAV_DISTANCE_SENSOR_ULTRASOUND, 0, mavlink_consts.MAV_SENSOR_ROTATION_PITCH_270,
                 255, 0.0, 0.0, [0.0, 0.0, 0.0, 0.0], 0 if valid else 1)))
@@ -169,7 +168,7 @@ class Simulator:
             out.append(self._truth_msg(mav, t_us))
         if s.flow is not None:
             vx, vy, dist, quality = s.flow  # flow_comp_m_x/y (m/s); the raw pixel flow is not simulated
-            out.append(pack(mav, mav.optical_flow_encode(t_us, 0, 0, 0, vx, vy, quality, dist)))
+            out.append(pack_message(mav, mav.optical_flow_encode(t_us, 0, 0, 0, vx, vy, quality, dist)))
         if s.battery is not None:
             out.append(self._battery_msg(mav, s.battery))
         ax, ay, az, gx, gy, gz = s.imu
@@ -188,7 +187,7 @@ class Simulator:
         (cA); consumed, energy, remaining and time remaining unknown (-1, 0): the controller estimates them."""
         v, i = sample
         cells = [min(65534, int(round(v * 1000.0)))] + [65535] * 9
-        return pack(mav, mav.battery_status_encode(
+        return pack_message(mav, mav.battery_status_encode(
             0, mavlink_consts.MAV_BATTERY_FUNCTION_ALL, mavlink_consts.MAV_BATTERY_TYPE_LIPO, 32767, cells,
             min(32767, int(round(i * 100.0))), -1, -1, -1, 0, mavlink_consts.MAV_BATTERY_CHARGE_STATE_UNDEFINED))
 
@@ -201,7 +200,7 @@ class Simulator:
         def i16(v: float) -> int:
             return max(-32768, min(32767, int(round(v))))
 
-        return pack(mav, mav.hil_state_quaternion_encode(
+        return pack_message(mav, mav.hil_state_quaternion_encode(
             t_us, [st[6], st[7], st[8], st[9]], st[10], st[11], st[12],
             int(lat * 1e7), int(lon * 1e7), int(round((alt0 - st[2]) * 1000)),
             i16(st[3] * 100), i16(st[4] * 100), i16(st[5] * 100), 0, 0,

@@ -122,6 +122,42 @@ class Layout:
         return self._make(object.__new__, self.cls, self.struct.unpack(payload))
 
 
+_BY_CLASS: dict[type, tuple[Layout, Any]] = {}
+
+
+def _wire_getter(cls: Any) -> Any:
+    """A function of a message object giving its field values in wire order, arrays flattened, char arrays as
+    the bytes pymavlink keeps for them (``_<name>_raw``): the argument list of the class's own generated
+    ``pack``, built once per class as pymavlink's generator writes it."""
+    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+    parts = []
+    for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
+        if types[name] == "char":
+            parts.append(f"m._{name}_raw")
+        elif n:
+            parts.extend(f"m.{name}[{k}]" for k in range(n))
+        else:
+            parts.append(f"m.{name}")
+    namespace: dict[str, Any] = {}
+    exec(f"def values(m):\n    return ({', '.join(parts)},)\n", namespace)  # noqa: S102
+    return namespace["values"]
+
+
+def pack_message(mav: Any, msg: Any) -> bytes:
+    """``mavio.pack(mav, msg)`` byte for byte (tests/unit/test_fastframe.py), from the message's wire layout and
+    fastcrc instead of pymavlink's header objects and CRC class: half the cost of every telemetry frame. It
+    raises what pymavlink raises for a value its field cannot hold (struct.error, OverflowError), before the
+    sequence number moves. A signing link packs with pymavlink."""
+    if mav.signing.sign_outgoing:
+        return pack(mav, msg)
+    cls = type(msg)
+    entry = _BY_CLASS.get(cls)
+    if entry is None:
+        entry = _BY_CLASS[cls] = (Layout(cls), _wire_getter(cls))
+    lay, values = entry
+    return lay.pack(mav, *values(msg))
+
+
 def layout(name: str) -> Layout:
     """The Layout of a message of pymavlink's common dialect by its name (``"HIL_SENSOR"``)."""
     return Layout(getattr(mavlink, f"MAVLink_{name.lower()}_message"))

@@ -651,7 +651,7 @@ _EXACT: dict[tuple[str, ...], int] = {}
 _WILD: dict[int, list[tuple[int, list[Any]]]] = {}
 for _i, (_r, _segs) in enumerate(_COMPILED):
     if all(isinstance(_s, str) for _s in _segs):
-        _EXACT.setdefault(tuple(_segs), _i)
+        _EXACT.setdefault(tuple(_r.key.split(".")), _i)
     else:
         _WILD.setdefault(len(_segs), []).append((_i, _segs))
 

@@ -3,10 +3,12 @@ whatever they do not know goes to pymavlink with the same result and the same co
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 import pytest
 
-from asmc_link.common.fastframe import LeanParser, layout
+from asmc_link.common.fastframe import Layout, LeanParser, layout, pack_message
 from asmc_link.common.mavio import RxStats, mavlink, new_mav, pack, parse_datagram
 
 NAMES = ["HIL_SENSOR", "HIL_ACTUATOR_CONTROLS", "DISTANCE_SENSOR", "OPTICAL_FLOW", "ATT_POS_MOCAP",
@@ -20,9 +22,14 @@ def _values(lay, rng: np.random.Generator, zero_tail: bool) -> dict:
     types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))  # declaration order; array_lengths is in wire order
     for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
         ftype = types[name]
+        if ftype == "char":  # a string: printable ASCII up to the field's length
+            out[name] = bytes(rng.integers(33, 127, size=int(rng.integers(1, max(n, 1), endpoint=True))).tolist())
+            continue
         def one(ftype=ftype):
             if ftype == "float":
                 return float(np.float32(rng.normal(0.0, 100.0)))
+            if ftype == "double":
+                return float(rng.normal(0.0, 100.0))
             bits = {"uint8_t": 8, "int8_t": 8, "uint16_t": 16, "int16_t": 16, "uint32_t": 32, "int32_t": 32,
                     "uint64_t": 64, "int64_t": 64}[ftype]
             lo, hi = (0, 2**bits - 1) if ftype.startswith("u") else (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
@@ -30,7 +37,7 @@ def _values(lay, rng: np.random.Generator, zero_tail: bool) -> dict:
                                     else np.int64)) if bits < 64 else int(rng.integers(0, 2**62))
         out[name] = [one() for _ in range(n)] if n else one()
     if zero_tail:  # trailing zero fields: MAVLink 2 cuts them off the payload
-        for name in cls.ordered_fieldnames[-3:]:
+        for name in [f for f in cls.ordered_fieldnames[-3:] if types[f] != "char"]:
             out[name] = [0.0 if isinstance(v, float) else 0 for v in out[name]] if isinstance(out[name], list) \
                 else (0.0 if isinstance(out[name], float) else 0)
     return out
@@ -129,3 +136,29 @@ def test_a_signing_link_stays_pymavlinks() -> None:
     assert m.time_usec == 123 and parser.fallbacks == 1
     unsigned = layout("HIL_ACTUATOR_CONTROLS").pack(new_mav(1, 158), 124, 1, *([0.5] * 16), 129)
     assert parser.parse(unsigned, RxStats()) == []  # pymavlink refuses an unsigned frame on a signed link
+
+
+@pytest.mark.parametrize("zero_tail", [False, True])
+def test_pack_message_is_pymavlinks_frame_for_every_message_of_the_dialect(zero_tail: bool) -> None:
+    """pack_message (the GCS link's telemetry and the simulator's other HIL messages) against pymavlink's pack,
+    for every message type of the common dialect, random values, the sequence number crossing its wrap; and a
+    value its field cannot hold raises as pymavlink's pack does, without moving the sequence number."""
+    rng = np.random.default_rng(11)
+    ref_mav, lean_mav = new_mav(7, 1), new_mav(7, 1)
+    ref_mav.seq = lean_mav.seq = 200
+    classes = sorted(set(mavlink.mavlink_map.values()), key=lambda c: c.id)
+    assert len(classes) > 200
+    for cls in classes:
+        lay = Layout(cls)
+        for _ in range(3):
+            values = _values(lay, rng, zero_tail)
+            want = pack(ref_mav, cls(**values))
+            assert pack_message(lean_mav, cls(**values)) == want, cls.msgname
+            assert lean_mav.seq == ref_mav.seq and lean_mav.total_bytes_sent == ref_mav.total_bytes_sent
+    bad = lean_mav.attitude_encode(2**40, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # time_boot_ms is a uint32
+    seq = lean_mav.seq
+    with pytest.raises(struct.error):
+        pack(ref_mav, lean_mav.attitude_encode(2**40, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(struct.error):
+        pack_message(lean_mav, bad)
+    assert lean_mav.seq == seq

@@ -40,7 +40,8 @@ from collections.abc import Callable
 from typing import Any
 
 from asmc_link.common import config as cfgmod
-from asmc_link.common.mavio import RxStats, kernel_drops, new_mav, pack, parse_datagram, udp_socket
+from asmc_link.common.fastframe import pack_message
+from asmc_link.common.mavio import RxStats, kernel_drops, new_mav, parse_datagram, udp_socket
 from asmc_link.common.protocol import FlightState
 from asmc_link.common.signing import Signing
 from asmc_link.onboard.autopilot import Autopilot
@@ -174,7 +175,7 @@ class GcsLink:
     def _pack(self, msg: Any) -> bytes:
         if self.signing is not None:
             self.signing.refresh()  # the signing timestamp follows the wall clock
-        return pack(self.mav, msg)  # (advances the sequence number, signs when set up)
+        return pack_message(self.mav, msg)  # pymavlink's frame, lean (fastframe); advances the sequence, signs
 
     def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
         """STATUSTEXT, in chunks with an id when longer than one message holds."""
