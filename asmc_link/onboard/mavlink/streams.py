@@ -54,8 +54,9 @@ import sys
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+from asmc_link.common.fastframe import pack_message
 from asmc_link.common.geometry import ned_to_geodetic, quat_from_euler
-from asmc_link.common.mavio import MAVLINK_MSG_ID_PROTOCOL_VERSION, pack
+from asmc_link.common.mavio import MAVLINK_MSG_ID_PROTOCOL_VERSION
 from asmc_link.common.protocol import FlightState, base_mode, custom_mode
 from asmc_link.onboard.autopilot import QUIET_ALT_M
 from asmc_link.onboard.commander import ACCEPTED, DENIED, TEMPORARILY_REJECTED, Decision
@@ -541,7 +542,7 @@ class Streams:
         """The messages of `mid` packed in order (each takes the next sequence number); unencodable: dropped."""
         if mid == M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:  # a burst of 16: one signing timestamp refresh less each
             mav = self.port.mav
-            packer: Callable[[Any], bytes] = lambda m: pack(mav, m)  # noqa: E731
+            packer: Callable[[Any], bytes] = lambda m: pack_message(mav, m)  # noqa: E731
         else:
             packer = self.port.pack
         out = []
