@@ -158,6 +158,36 @@ def pack_message(mav: Any, msg: Any) -> bytes:
     return lay.pack(mav, *values(msg))
 
 
+_CRC_EXTRA: dict[int, bytes] = {}
+
+
+def split_frames(data: bytes) -> list[bytes] | None:
+    """The frames of a datagram of whole, unsigned MAVLink 2 frames of known messages with good CRCs, as the
+    exact bytes they came in (what a tlog keeps, what ``parse_datagram`` would return as ``get_msgbuf()`` of
+    each); None for anything else (empty, MAVLink 1, signed, an unknown id, a bad CRC, a cut frame, trailing
+    bytes), which the caller hands to pymavlink to parse and count as before. For a recorder: no message
+    objects, no byte-by-byte parser."""
+    out: list[bytes] = []
+    i, n = 0, len(data)
+    if n == 0:
+        return None
+    extras = _CRC_EXTRA
+    if not extras:
+        extras.update({mid: bytes([cls.crc_extra]) for mid, cls in mavlink.mavlink_map.items()})
+    while i < n:
+        if data[i] != MAGIC_V2 or i + HEADER_LEN > n or data[i + 2]:  # incompat flags: signed
+            return None
+        end = i + HEADER_LEN + data[i + 1] + CRC_LEN
+        extra = extras.get(data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16))
+        if extra is None or end > n:
+            return None
+        if mcrf4xx(data[i + 1:end - 2] + extra) != data[end - 2] | (data[end - 1] << 8):
+            return None
+        out.append(data[i:end])
+        i = end
+    return out
+
+
 def layout(name: str) -> Layout:
     """The Layout of a message of pymavlink's common dialect by its name (``"HIL_SENSOR"``)."""
     return Layout(getattr(mavlink, f"MAVLink_{name.lower()}_message"))

@@ -20,6 +20,7 @@ import threading
 import time
 from pathlib import Path
 
+from asmc_link.common.fastframe import split_frames
 from asmc_link.common.mavio import RxStats, new_mav, parse_datagram, udp_socket
 
 FLUSH_S = 0.1  # wall seconds
@@ -108,7 +109,10 @@ class TlogWriter:
         self.frames = 0
 
     def write(self, msg, t_wall_s: float | None = None) -> None:
-        frame = bytes(msg.get_msgbuf())
+        self.write_frame(bytes(msg.get_msgbuf()), t_wall_s)
+
+    def write_frame(self, frame: bytes, t_wall_s: float | None = None) -> None:
+        """One frame's exact bytes (a parsed message's ``get_msgbuf()``, or a frame fastframe split off)."""
         if self.vehicle_clock is not None:
             t_us = self.vehicle_clock.stamp_us(frame)
         else:
@@ -157,6 +161,13 @@ class UdpTlogRecorder:
             except OSError:
                 break
             now = time.time()
+            frames = split_frames(data) if self.on_message is None else None
+            if frames is not None:  # the common case: whole good frames, written as they came (fastframe)
+                self.rx.datagrams += 1
+                self.rx.frames += len(frames)
+                for f in frames:
+                    self.writer.write_frame(f, now)
+                continue
             for m in parse_datagram(self.mav, data, self.rx):
                 self.writer.write(m, now)
                 if self.on_message is not None:

@@ -8,7 +8,7 @@ import struct
 import numpy as np
 import pytest
 
-from asmc_link.common.fastframe import Layout, LeanParser, layout, pack_message
+from asmc_link.common.fastframe import Layout, LeanParser, layout, pack_message, split_frames
 from asmc_link.common.mavio import RxStats, mavlink, new_mav, pack, parse_datagram
 
 NAMES = ["HIL_SENSOR", "HIL_ACTUATOR_CONTROLS", "DISTANCE_SENSOR", "OPTICAL_FLOW", "ATT_POS_MOCAP",
@@ -162,3 +162,26 @@ def test_pack_message_is_pymavlinks_frame_for_every_message_of_the_dialect(zero_
     with pytest.raises(struct.error):
         pack_message(lean_mav, bad)
     assert lean_mav.seq == seq
+
+
+def test_split_frames_gives_the_bytes_pymavlink_parses_and_refuses_anything_odd() -> None:
+    """The recorder's fast path: a datagram of several frames of any messages splits into exactly the frames
+    pymavlink parses out of it (their get_msgbuf()); anything pymavlink would drop or count as bad, or that
+    needs a key (signed), is None, so the caller hands it to pymavlink as before."""
+    rng = np.random.default_rng(5)
+    mav = new_mav(1, 1)
+    classes = sorted(set(mavlink.mavlink_map.values()), key=lambda c: c.id)
+    for _ in range(50):
+        picks = [classes[int(i)] for i in rng.integers(0, len(classes), size=int(rng.integers(1, 8)))]
+        data = b"".join(pack(mav, c(**_values(Layout(c), rng, bool(rng.integers(2))))) for c in picks)
+        want = [bytes(m.get_msgbuf()) for m in parse_datagram(new_mav(255, 190), data, RxStats())]
+        assert split_frames(data) == want and len(want) == len(picks)
+    for case, data in _odd_datagrams().items():
+        if case != "other message":  # (a HEARTBEAT is a known message: that datagram splits)
+            assert split_frames(data) is None, case
+    signer = new_mav(1, 1)
+    signer.signing.secret_key, signer.signing.link_id, signer.signing.sign_outgoing = bytes(range(32)), 0, True
+    assert split_frames(pack(signer, signer.heartbeat_encode(6, 8, 0, 0, 0))) is None
+    unknown = bytearray(pack(mav, mav.heartbeat_encode(6, 8, 0, 0, 0)))
+    unknown[7:10] = (0xFFFFFF).to_bytes(3, "little")  # no such message id
+    assert split_frames(bytes(unknown)) is None
