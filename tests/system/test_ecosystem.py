@@ -135,7 +135,8 @@ def test_speed_warning_only_when_the_machine_does_not_keep_up():
 def test_fly_realtime_at_100x_says_the_machine_cannot_keep_up(tmp_path):
     from gcs.testkit import free_tcp_port
 
-    proc, result = fly(tmp_path, "--realtime", "--speed", "100", "--scenario", "hover-short", "--duration", "4",
+    # 30 s: at any speed this machine reaches (under 60x) the run lasts the 0.5 s of wall time it is judged on
+    proc, result = fly(tmp_path, "--realtime", "--speed", "100", "--scenario", "hover-short", "--duration", "30",
                        "--no-progress", "--zenoh", f"tcp/127.0.0.1:{free_tcp_port()}")
     warnings = [ln for ln in proc.stderr.splitlines() if "warning: asked for 100x real time" in ln]
     assert len(warnings) == 1 and "lower --speed" in warnings[0], proc.stderr
