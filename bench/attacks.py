@@ -103,9 +103,9 @@ class Wire:
             return {m.param_id: m.param_value for m in self.msgs[i:] if m.get_type() == "PARAM_VALUE"}
 
     def frames_per_s(self, seconds: float = 2.0) -> float:
-        n0 = self.tap.rx.datagrams
+        n0 = self.tap.rx.frames  # frames, not datagrams: a tick's telemetry frames share one datagram
         time.sleep(seconds)
-        return (self.tap.rx.datagrams - n0) / seconds
+        return (self.tap.rx.frames - n0) / seconds
 
     def close(self) -> None:
         self.tap.close()
@@ -176,7 +176,7 @@ def attack_message_interval(w: Wire, v: Any) -> tuple[str, str, bool]:
     for mid in mids:  # back to the defaults
         w.msg(w.mav.command_long_encode(w.sysid, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 0, 0, 0, 0, 0, 0))
     return ("SET_MESSAGE_INTERVAL 1 us on every stream: the outgoing rate stays capped (budget 1200 frames/s "
-            "of vehicle time)", f"{base:.0f} -> {fast:.0f} datagrams/s", fast < 1500)
+            "of vehicle time)", f"{base:.0f} -> {fast:.0f} frames/s", fast < 1500)
 
 
 def attack_unknown_gets_then_arm(w: Wire, v: Any) -> tuple[str, str, bool]:
