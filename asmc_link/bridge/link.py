@@ -206,15 +206,17 @@ class VehicleLink:
 
     def receive(self, data: bytes, addr: Address, wall: float) -> None:
         """One datagram from ``addr`` received at ``wall``: parse it, hand each frame on."""
+        mono = time.monotonic()
         for m in parse_frames(self.parser, data, self.rx):
             try:
-                self.handle(m, addr, wall)
+                self.handle(m, addr, wall, mono)
             except Exception as e:  # one odd message never stops the bridge
                 print(f"asmc-bridge {self.name}: {m.get_type()}: {e!r}", file=sys.stderr, flush=True)
 
-    def handle(self, m: Any, addr: Address, wall: float) -> None:
-        """One parsed frame from ``addr``: drop a stranger's, else raw, address, counters, then ``on_frame``."""
-        if not self._accept(m, addr):
+    def handle(self, m: Any, addr: Address, wall: float, mono: float | None = None) -> None:
+        """One parsed frame from ``addr`` (its datagram received at ``wall`` and ``mono``, now if None): drop a
+        stranger's, else raw, address, counters, then ``on_frame``."""
+        if not self._accept(m, addr, time.monotonic() if mono is None else mono):
             return
         comp = m.get_srcComponent()
         self.on_raw(m, wall)
@@ -235,7 +237,7 @@ class VehicleLink:
         self.msg_counts[m.get_type()] += 1
         self.on_frame(m, wall)
 
-    def _accept(self, m: Any, addr: Address) -> bool:
+    def _accept(self, m: Any, addr: Address, now: float) -> bool:
         """Whether a frame is the vehicle's: the first non-GCS system heard is the vehicle; other systems'
         frames, and the vehicle's ids from a second live address, are counted and dropped."""
         src, comp = m.get_srcSystem(), m.get_srcComponent()
@@ -249,7 +251,6 @@ class VehicleLink:
             return False
         # each component of the vehicle talks from one address: the same ids from another address while that
         # one is live (a spoofer, a stale twin) are dropped; a restarted vehicle is followed once it went quiet
-        now = time.monotonic()
         known = self._comp_addr.get((src, comp))
         if known is not None and known[0] != addr and now - known[1] < ADDR_HOLD_S:
             self.rx.foreign_frames += 1

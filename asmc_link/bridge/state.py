@@ -7,6 +7,7 @@ runs without Zenoh (tests/unit/test_bridge_state.py); BusOutputs are the real on
 from __future__ import annotations
 
 import collections
+import json
 import threading
 import time
 from collections.abc import Callable
@@ -23,6 +24,19 @@ from asmc_link.common.protocol import MODES, flight_state_of, mode_of_custom
 CONTROL_FIELDS = {"PI": "gain", "S": "s", "D1": "delta1", "D2": "delta2", "DU": "du", "U": "u", "US": "usat"}
 CONTROL_CHANNELS = {"Z": "z", "PHI": "phi", "THE": "theta", "PSI": "psi"}
 ALT_LPN_HOLD_S = 1.0  # ALTITUDE drives the altitude topic only after this long without LOCAL_POSITION_NED
+
+# bus.encode's JSON made by one encoder (json.dumps builds one per call): the same bytes; NaN or infinity
+# (allow_nan=False raises) goes to bus.encode, which cleans them
+_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+
+
+def encode(obj: Any) -> bytes:
+    """``bus.encode(obj)``, without building an encoder per sample."""
+    try:
+        return _JSON.encode(obj).encode()
+    except ValueError:
+        return bus.encode(obj)
+
 
 Put = Callable[[str, bytes], None]  # (state topic or "event", JSON payload)
 PutRaw = Callable[[bytes, bytes], None]  # (frame bytes, attachment)
@@ -115,6 +129,9 @@ class VehicleState:
         self.gates = {t: TopicGate(r, now) for t, r in rates_hz.items()}
         self.published: collections.Counter[str] = collections.Counter()
         self.raw_frames = 0
+        self._raw_wall: float | None = None  # the last datagram's wall time and its attachment (raw)
+        self._raw_att = b""
+        self._handlers: dict[str, Callable[[Any, float], None] | None] = {}  # message type -> handler (handle)
         self.texts = StatusTexts()
         self.params: dict[str, dict] = {}  # the last PARAM_VALUE of each name (its type, for param set)
 
@@ -143,8 +160,11 @@ class VehicleState:
 
     # ---- publishing ------------------------------------------------------------------------------------
     def raw(self, m: Any, wall: float) -> None:
-        """The frame as received on ``mav_raw/out`` (attachment: the datagram's wall time)."""
-        self._put_raw(m.get_msgbuf(), bus.wall_us_attachment(wall))
+        """The frame as received on ``mav_raw/out`` (attachment: the datagram's wall time, made once per
+        datagram)."""
+        if wall != self._raw_wall:
+            self._raw_wall, self._raw_att = wall, bus.wall_us_attachment(wall)
+        self._put_raw(m.get_msgbuf(), self._raw_att)
         self.raw_frames += 1
 
     def note_time(self, m: Any) -> None:
@@ -170,7 +190,7 @@ class VehicleState:
         sample = {"time_boot_ms": t_ms, **sample, "pub_wall_s": self.clock_wall()}
         with self.lock:
             self.latest[topic] = sample
-        self._put(topic, bus.encode(sample))
+        self._put(topic, encode(sample))
         self.published[topic] += 1
         return True
 
@@ -210,7 +230,11 @@ class VehicleState:
     # ---- frames ----------------------------------------------------------------------------------------
     def handle(self, m: Any, wall: float) -> None:
         """Update state from one of the vehicle's frames (messages without a handler are only counted)."""
-        handler = getattr(self, f"_on_{m.get_type().lower()}", None)
+        kind = m.get_type()
+        try:
+            handler = self._handlers[kind]
+        except KeyError:
+            handler = self._handlers[kind] = getattr(self, f"_on_{kind.lower()}", None)
         if handler is not None:
             handler(m, wall)
 
