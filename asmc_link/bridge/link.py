@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from asmc_link.common.fastframe import HEADER_LEN, Layout, LeanMessage, LeanParser
+from asmc_link.common.fastframe import LeanParser
 from asmc_link.common.mavio import RxStats, kernel_drops, mavlink, new_mav, udp_socket
 from asmc_link.common.signing import Signing, key_from_config
 
@@ -25,12 +25,10 @@ RECV_TIMEOUT_S = 0.2  # how often the receiver looks at its stop flag
 # the controller's default telemetry streams (asmc_link/onboard/mavlink/streams.py DEFAULT_INTERVALS_US, plus
 # MISSION_CURRENT): a datagram made only of these is parsed by fastframe.LeanParser instead of pymavlink's byte
 # loop; any other datagram (a COMMAND_ACK, PARAM_VALUE, STATUSTEXT, MISSION_* that a query waits for, a signed or
-# bad frame) goes to pymavlink whole, as before. Their fields are numbers, but NAMED_VALUE_FLOAT's name: a char
-# field is decoded here as pymavlink does it (_char_decoder)
+# bad frame) goes to pymavlink whole, as before
 LEAN_TYPES = ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
               "GLOBAL_POSITION_INT", "ALTITUDE", "EXTENDED_SYS_STATE", "SERVO_OUTPUT_RAW", "NAMED_VALUE_FLOAT",
               "VFR_HUD", "BATTERY_STATUS", "HOME_POSITION", "MISSION_CURRENT")
-FRAME_OVERHEAD = HEADER_LEN + 2  # an unsigned MAVLink 2 frame: header, payload (its length at byte 1), CRC
 
 Address = tuple[str, int]
 FrameFn = Callable[[Any, float], None]  # (message, wall time of the datagram in s)
@@ -40,70 +38,15 @@ def _ignore(*_args: Any) -> None:
     return None
 
 
-def _get_msgbuf(m: Any) -> bytes:
-    return m._msgbuf
-
-
-def _char_decoder(lay: Layout) -> Callable[[bytes], Any] | None:
-    """A decoder for a message with a char field, None without one. fastframe.Layout takes a ``char[N]`` field for
-    N items of the unpacked tuple, but struct gives it as one (``Ns``), so every field after it would be shifted;
-    here each field takes one item, an array of numbers its length, and a char field is pymavlink's str (cut at
-    the first NUL, ASCII)."""
-    mc = lay.msg_class
-    types = dict(zip(mc.fieldnames, mc.fieldtypes, strict=True))
-    if "char" not in types.values():
-        return None
-    fields = []  # (name, start, stop or -1 for one item, is a char field)
-    i = 0
-    for name, n in zip(mc.ordered_fieldnames, mc.array_lengths, strict=True):
-        if n and types[name] != "char":
-            fields.append((name, i, i + n, False))
-            i += n
-        else:
-            fields.append((name, i, -1, types[name] == "char"))
-            i += 1
-    cls, unpack, size = lay.cls, lay.struct.unpack, lay.size
-
-    def decode(payload: bytes) -> Any:
-        if len(payload) < size:
-            payload = payload + bytes(size - len(payload))
-        v = unpack(payload)
-        m: Any = object.__new__(cls)
-        for name, start, stop, char in fields:
-            x = v[start]
-            if char:
-                x = x.split(b"\0", 1)[0].decode("ascii", errors="replace")
-            elif stop >= 0:
-                x = list(v[start:stop])
-            setattr(m, name, x)
-        return m
-
-    return decode
-
-
 def lean_parser(mav: Any, names: tuple[str, ...] = LEAN_TYPES) -> LeanParser:
-    """A LeanParser for ``names`` whose messages also carry their frame's bytes (``get_msgbuf``, as pymavlink's
-    do: the raw stream publishes them, set by ``parse_frames``) and decode char fields as pymavlink does."""
-    parser = LeanParser(mav, names)
-    for lay in parser.layouts.values():
-        lay.cls = type(lay.cls.__name__, (lay.cls,), {"__slots__": ("_msgbuf",), "get_msgbuf": _get_msgbuf})
-        decode = _char_decoder(lay)
-        if decode is not None:
-            lay.decode = decode  # type: ignore[assignment]
-    return parser
+    """The bridge's parser: fastframe.LeanParser for the telemetry types (its messages carry their frame's bytes,
+    ``get_msgbuf``, for the raw stream, and strings as pymavlink decodes them), pymavlink for anything else."""
+    return LeanParser(mav, names)
 
 
 def parse_frames(parser: LeanParser, data: bytes, stats: RxStats) -> list:
-    """The good messages of one datagram (``mavio.parse_datagram``'s list and counting); lean messages get their
-    frame's bytes, the datagram cut by each frame's length byte (the lean parser took only unsigned MAVLink 2)."""
-    msgs = parser.parse(data, stats)
-    if msgs and isinstance(msgs[0], LeanMessage):
-        i = 0
-        for m in msgs:
-            end = i + FRAME_OVERHEAD + data[i + 1]
-            m._msgbuf = data[i:end]
-            i = end
-    return msgs
+    """The good messages of one datagram (``mavio.parse_datagram``'s list and counting)."""
+    return parser.parse(data, stats)
 
 
 class VehicleLink:

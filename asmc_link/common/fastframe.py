@@ -34,10 +34,11 @@ class LeanMessage:
     ``get_type``, ``get_srcSystem``, ``get_srcComponent``, ``get_seq``, ``get_msgId``); arrays are lists, as in
     pymavlink. One subclass per message type (``Layout.cls``)."""
 
-    __slots__ = ("_src_system", "_src_component", "_seq")
+    __slots__ = ("_src_system", "_src_component", "_seq", "_msgbuf")
     _src_system: int
     _src_component: int
     _seq: int
+    _msgbuf: bytes
     _type = "UNKNOWN"
     _msgid = -1  # not ``id``: HIL_SENSOR has a field of that name
 
@@ -56,6 +57,10 @@ class LeanMessage:
     def get_seq(self) -> int:
         return self._seq
 
+    def get_msgbuf(self) -> bytes:
+        """The frame's exact bytes, as received (a recorder or a raw stream passes them on)."""
+        return self._msgbuf
+
     def __repr__(self) -> str:
         fields = ", ".join(f"{n} : {getattr(self, n)}" for n in self.__slots__ if not n.startswith("_"))
         return f"{self._type} {{{fields}}}"
@@ -73,10 +78,15 @@ class Layout:
         self.size: int = self.struct.size
         self.fieldnames: list[str] = list(msg_class.ordered_fieldnames)  # wire order
         wire_len = list(msg_class.array_lengths)  # in wire order, as ordered_fieldnames
-        self._slices: list[tuple[str, int, int]] = []  # (name, start, stop) in the unpacked tuple; stop -1: scalar
+        types = dict(zip(msg_class.fieldnames, msg_class.fieldtypes, strict=True))  # declaration order
+        # (name, start, stop) in the unpacked tuple; stop -1: a scalar, -2: a string (char[N] unpacks as one item)
+        self._slices: list[tuple[str, int, int]] = []
         i = 0
         for name, n in zip(self.fieldnames, wire_len, strict=True):
-            if n:
+            if types[name] == "char":
+                self._slices.append((name, i, -2))
+                i += 1
+            elif n:
                 self._slices.append((name, i, i + n))
                 i += n
             else:
@@ -86,7 +96,10 @@ class Layout:
                         {"__slots__": tuple(self.fieldnames), "_type": self.name, "_msgid": self.msgid})
         # the constructor from the unpacked tuple, generated once per type as namedtuple does: one assignment per
         # field (a list for an array) instead of a loop of setattr calls
-        body = "".join(f"    m.{name} = v[{start}]\n" if stop < 0 else f"    m.{name} = list(v[{start}:{stop}])\n"
+        # (a string as pymavlink gives it: cut at its first NUL, ASCII)
+        body = "".join(f"    m.{name} = v[{start}]\n" if stop == -1
+                       else f"    m.{name} = v[{start}].split(b'\\0', 1)[0].decode('ascii', 'replace')\n" if stop == -2
+                       else f"    m.{name} = list(v[{start}:{stop}])\n"
                        for name, start, stop in self._slices)
         namespace: dict[str, Any] = {}
         exec(f"def make(new, cls, v):\n    m = new(cls)\n{body}    return m\n", namespace)  # noqa: S102
@@ -231,7 +244,7 @@ class LeanParser:
             if mcrf4xx(data[i + 1:end - 2] + lay.crc_extra) != crc:
                 return None
             m = lay.decode(data[i + HEADER_LEN:end - 2])
-            m._src_system, m._src_component, m._seq = sysid, compid, seq
+            m._src_system, m._src_component, m._seq, m._msgbuf = sysid, compid, seq, data[i:end]
             out.append(m)
             i = end
         return out

@@ -185,3 +185,23 @@ def test_split_frames_gives_the_bytes_pymavlink_parses_and_refuses_anything_odd(
     unknown = bytearray(pack(mav, mav.heartbeat_encode(6, 8, 0, 0, 0)))
     unknown[7:10] = (0xFFFFFF).to_bytes(3, "little")  # no such message id
     assert split_frames(bytes(unknown)) is None
+
+
+def test_the_lean_parser_decodes_every_message_of_the_dialect_as_pymavlink_does() -> None:
+    """Every message type, strings (char[N], cut at the first NUL) and arrays included: the same field values,
+    ids and frame bytes (get_msgbuf) as pymavlink's parse of the same frame."""
+    rng = np.random.default_rng(13)
+    mav = new_mav(4, 1)
+    classes = sorted((c for c in set(mavlink.mavlink_map.values())  # (PROTOCOL_VERSION is mavio's own class)
+                      if hasattr(mavlink, f"MAVLink_{c.msgname.lower()}_message")), key=lambda c: c.id)
+    parser = LeanParser(new_mav(255, 190), [c.msgname for c in classes])
+    for cls in classes:
+        values = _values(Layout(cls), rng, False)
+        frame = pack(mav, cls(**values))
+        (ref,) = parse_datagram(new_mav(255, 190), frame, RxStats())
+        (lean,) = parser.parse(frame, RxStats())
+        assert type(lean).__name__.startswith("Lean_"), cls.msgname
+        for f in cls.fieldnames:
+            assert getattr(lean, f) == getattr(ref, f), (cls.msgname, f)
+        assert lean.get_msgbuf() == bytes(ref.get_msgbuf()) and lean.get_seq() == ref.get_seq()
+    assert parser.fallbacks == 0
