@@ -38,17 +38,6 @@ def _ignore(*_args: Any) -> None:
     return None
 
 
-def lean_parser(mav: Any, names: tuple[str, ...] = LEAN_TYPES) -> LeanParser:
-    """The bridge's parser: fastframe.LeanParser for the telemetry types (its messages carry their frame's bytes,
-    ``get_msgbuf``, for the raw stream, and strings as pymavlink decodes them), pymavlink for anything else."""
-    return LeanParser(mav, names)
-
-
-def parse_frames(parser: LeanParser, data: bytes, stats: RxStats) -> list:
-    """The good messages of one datagram (``mavio.parse_datagram``'s list and counting)."""
-    return parser.parse(data, stats)
-
-
 class VehicleLink:
     """One vehicle's MAVLink link. The receiver thread (``run``) hands each frame of the vehicle to three
     callbacks, in this order: ``on_raw`` (every accepted frame), ``on_address`` (the vehicle's address was
@@ -80,7 +69,9 @@ class VehicleLink:
         self.rx_signing = Signing.from_config(self.rx_mav, cfg, sign_outgoing=False, key=key) if key else None
         self.tx_lock = threading.Lock()
         self.rx = RxStats()
-        self.parser = lean_parser(self.rx_mav)  # (after rx_signing: a link with a key is always pymavlink's)
+        # the telemetry lean (its messages carry their frame bytes for the raw stream); a link with a key, or any
+        # other datagram, is pymavlink's (after rx_signing)
+        self.parser = LeanParser(self.rx_mav, LEAN_TYPES)
 
         # the vehicle as learned from its frames
         self.addr: Address | None = None
@@ -150,7 +141,7 @@ class VehicleLink:
     def receive(self, data: bytes, addr: Address, wall: float) -> None:
         """One datagram from ``addr`` received at ``wall``: parse it, hand each frame on."""
         mono = time.monotonic()
-        for m in parse_frames(self.parser, data, self.rx):
+        for m in self.parser.parse(data, self.rx):
             try:
                 self.handle(m, addr, wall, mono)
             except Exception as e:  # one odd message never stops the bridge

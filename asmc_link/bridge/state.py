@@ -7,7 +7,6 @@ runs without Zenoh (tests/unit/test_bridge_state.py); BusOutputs are the real on
 from __future__ import annotations
 
 import collections
-import json
 import threading
 import time
 from collections.abc import Callable
@@ -24,19 +23,6 @@ from asmc_link.common.protocol import MODES, flight_state_of, mode_of_custom
 CONTROL_FIELDS = {"PI": "gain", "S": "s", "D1": "delta1", "D2": "delta2", "DU": "du", "U": "u", "US": "usat"}
 CONTROL_CHANNELS = {"Z": "z", "PHI": "phi", "THE": "theta", "PSI": "psi"}
 ALT_LPN_HOLD_S = 1.0  # ALTITUDE drives the altitude topic only after this long without LOCAL_POSITION_NED
-
-# bus.encode's JSON made by one encoder (json.dumps builds one per call): the same bytes; NaN or infinity
-# (allow_nan=False raises) goes to bus.encode, which cleans them
-_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
-
-
-def encode(obj: Any) -> bytes:
-    """``bus.encode(obj)``, without building an encoder per sample."""
-    try:
-        return _JSON.encode(obj).encode()
-    except ValueError:
-        return bus.encode(obj)
-
 
 Put = Callable[[str, bytes], None]  # (state topic or "event", JSON payload)
 PutRaw = Callable[[bytes, bytes], None]  # (frame bytes, attachment)
@@ -190,7 +176,7 @@ class VehicleState:
         sample = {"time_boot_ms": t_ms, **sample, "pub_wall_s": self.clock_wall()}
         with self.lock:
             self.latest[topic] = sample
-        self._put(topic, encode(sample))
+        self._put(topic, bus.encode(sample))
         self.published[topic] += 1
         return True
 

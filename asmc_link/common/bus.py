@@ -170,12 +170,15 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
+_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False)  # json.dumps with these builds one per call
+
+
 def encode(obj: Any) -> bytes:
     """A JSON payload (UTF-8, compact, NaN -> null). Publish it with ``encoding=bus.JSON``."""
     try:
-        return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+        return _JSON.encode(obj).encode()
     except ValueError:
-        return json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False).encode()
+        return _JSON.encode(_clean(obj)).encode()
 
 
 def decode(payload: Any) -> Any:

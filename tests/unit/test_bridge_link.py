@@ -1,14 +1,14 @@
-"""The bridge's lean parse of the vehicle's telemetry (asmc_link.bridge.link.parse_frames): a datagram of the
-default streams, packed by pymavlink as the controller packs a tick's frames together, gives the messages
-pymavlink gives, field by field, with the same ids, sequence numbers and frame bytes (what mav_raw/out
+"""The bridge's lean parse of the vehicle's telemetry (fastframe.LeanParser over bridge.link.LEAN_TYPES): a
+datagram of the default streams, packed by pymavlink as the controller packs a tick's frames together, gives
+the messages pymavlink gives, field by field, with the same ids, sequence numbers and frame bytes (what mav_raw/out
 publishes); a datagram with anything else is pymavlink's whole."""
 
 from __future__ import annotations
 
 import pytest
 
-from asmc_link.bridge.link import LEAN_TYPES, lean_parser, parse_frames
-from asmc_link.common.fastframe import LeanMessage
+from asmc_link.bridge.link import LEAN_TYPES
+from asmc_link.common.fastframe import LeanMessage, LeanParser
 from asmc_link.common.mavio import RxStats, mavlink, new_mav, pack, parse_datagram
 
 
@@ -58,8 +58,8 @@ def test_every_lean_type_is_in_the_sample() -> None:
 
 def test_a_telemetry_datagram_parses_as_pymavlink_parses_it() -> None:
     data = datagram(telemetry(new_mav(1, 1)))
-    parser, stats = lean_parser(new_mav(0, 0)), RxStats()
-    lean = parse_frames(parser, data, stats)
+    parser, stats = LeanParser(new_mav(0, 0), LEAN_TYPES), RxStats()
+    lean = parser.parse(data, stats)
     ref_stats = RxStats()
     ref = parse_datagram(new_mav(0, 0), data, ref_stats)
     assert all(isinstance(m, LeanMessage) for m in lean) and parser.fallbacks == 0
@@ -76,8 +76,8 @@ def test_a_datagram_with_anything_else_is_pymavlinks(other: str) -> None:
              "statustext": lambda: mav.statustext_encode(4, b"Takeoff"),
              "param_value": lambda: mav.param_value_encode(b"ASMC_GAIN", 1.5, 9, 3, 0)}[other]()
     data = datagram([*telemetry(mav)[:3], extra])
-    parser, stats = lean_parser(new_mav(0, 0)), RxStats()
-    msgs = parse_frames(parser, data, stats)
+    parser, stats = LeanParser(new_mav(0, 0), LEAN_TYPES), RxStats()
+    msgs = parser.parse(data, stats)
     assert parser.fallbacks == 1 and not any(isinstance(m, LeanMessage) for m in msgs)
     assert_same(msgs, parse_datagram(new_mav(0, 0), data, RxStats()))
     assert stats.frames == 4 and stats.datagrams == 1
@@ -87,7 +87,7 @@ def test_a_bad_crc_is_counted_as_pymavlink_counts_it() -> None:
     data = bytearray(datagram(telemetry(new_mav(1, 1))[:3]))
     data[-1] ^= 0xFF  # the last frame's CRC
     stats, ref_stats = RxStats(), RxStats()
-    msgs = parse_frames(lean_parser(new_mav(0, 0)), bytes(data), stats)
+    msgs = LeanParser(new_mav(0, 0), LEAN_TYPES).parse(bytes(data), stats)
     ref = parse_datagram(new_mav(0, 0), bytes(data), ref_stats)
     assert [m.get_type() for m in msgs] == [m.get_type() for m in ref] == ["HEARTBEAT", "SYS_STATUS"]
     assert stats == ref_stats and stats.bad_frames >= 1
