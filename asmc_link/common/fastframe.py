@@ -179,7 +179,8 @@ def split_frames(data: bytes) -> list[bytes] | None:
     exact bytes they came in (what a tlog keeps, what ``parse_datagram`` would return as ``get_msgbuf()`` of
     each); None for anything else (empty, MAVLink 1, signed, an unknown id, a bad CRC, a cut frame, trailing
     bytes), which the caller hands to pymavlink to parse and count as before. For a recorder: no message
-    objects, no byte-by-byte parser."""
+    objects, no byte-by-byte parser. The framing checks are LeanParser._lean's, written out again on purpose:
+    one shared span finder costs the 200 Hz lean parse 0.85 us (13 %) per datagram, measured."""
     out: list[bytes] = []
     i, n = 0, len(data)
     if n == 0:

@@ -687,11 +687,6 @@ def rule_for(path: tuple[str, ...] | str) -> Rule | None:
     return found
 
 
-def _rule_for_by_scan(key: tuple[str, ...]) -> Rule | None:
-    """`rule_for` by the plain scan of the table in order: what the index must agree with (tests/unit)."""
-    return next((r for r, segs in _COMPILED if _matches(segs, key)), None)
-
-
 def leaves(node: Mapping[str, Any], skip: frozenset[tuple[str, ...]] = frozenset(),
            path: tuple[str, ...] = ()) -> Iterator[tuple[tuple[str, ...], Any]]:
     """(path, value) of every scalar under node (mappings walked, lists and ``skip`` paths left out)."""

@@ -175,4 +175,7 @@ def test_the_rule_index_finds_the_same_first_rule_as_scanning_the_table():
     rules._CACHE.clear()
     found = {k: rules.rule_for(k) for k in keys}
     assert sum(v is not None for v in found.values()) > 200
-    assert found == {k: rules._rule_for_by_scan(k) for k in keys}
+    def by_scan(key):  # the first rule of the table, in order, that matches: what the index replaces
+        return next((r for r, segs in rules._COMPILED if rules._matches(segs, key)), None)
+
+    assert found == {k: by_scan(k) for k in keys}

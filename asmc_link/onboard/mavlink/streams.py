@@ -579,18 +579,16 @@ class Streams:
                 self._due_us[mid] = due
             nxt = due if nxt is None or due < nxt else nxt
         self.next_us = nxt if nxt is not None else t_us + 1_000_000
+        send = self.port.send
         if onboard_to < 0:
-            for d in datagrams(bufs):
-                self.port.send(d)
-            return
-        onboard = self.send_onboard
-        assert onboard is not None
-        for d in datagrams(bufs[:onboard_from]):
-            self.port.send(d)
-        for d in datagrams(bufs[onboard_from:onboard_to]):
-            onboard(d)
-        for d in datagrams(bufs[onboard_to:]):
-            self.port.send(d)
+            parts = [(send, bufs)]
+        else:
+            assert self.send_onboard is not None
+            parts = [(send, bufs[:onboard_from]), (self.send_onboard, bufs[onboard_from:onboard_to]),
+                     (send, bufs[onboard_to:])]
+        for out, frames in parts:
+            for d in datagrams(frames):
+                out(d)
 
     # ---- MAV_CMD_SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE ---------------------------
     def frames_per_s(self, skip: int | None = None) -> float:
