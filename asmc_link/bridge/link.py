@@ -147,10 +147,10 @@ class VehicleLink:
             except Exception as e:  # one odd message never stops the bridge
                 print(f"asmc-bridge {self.name}: {m.get_type()}: {e!r}", file=sys.stderr, flush=True)
 
-    def handle(self, m: Any, addr: Address, wall: float, mono: float | None = None) -> None:
-        """One parsed frame from ``addr`` (its datagram received at ``wall`` and ``mono``, now if None): drop a
-        stranger's, else raw, address, counters, then ``on_frame``."""
-        if not self._accept(m, addr, time.monotonic() if mono is None else mono):
+    def handle(self, m: Any, addr: Address, wall: float, mono: float) -> None:
+        """One parsed frame from ``addr`` (its datagram received at ``wall`` and ``mono``, the wall and monotonic
+        clocks): drop a stranger's, else raw, address, counters, then ``on_frame``."""
+        if not self._accept(m, addr, mono):
             return
         comp = m.get_srcComponent()
         self.on_raw(m, wall)
